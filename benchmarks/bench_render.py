@@ -6,18 +6,21 @@ view 560 px), the ChArUco endoscope plate at 85 mm tilted about 30 deg, its text
 
 * ``first frame``: the ray lattice of a new camera (undistorting about 233 000 lattice rays; cached
   afterwards per base camera, whatever the head angle) plus one render;
-* geometry only (``photometry`` no): ray-plane homography on the lattice, map upsampling,
-  ``cv2.remap``, ``INTER_AREA`` downsampling, at supersample 1, 2, 3;
-* with photometry (yes): point light, cos^4 vignetting, auto exposure, field-of-view mask, blur
-  0.8 px, Gaussian noise 2 DN, JPEG q90 (the study's "clean" condition);
-* mip-mapped sampling, per tile (``"mip"``) and per pixel (``"trilinear"``, which meets the precision
-  checks of ``supersample=3``: ``tests/test_patterns.py``);
+* each sampling (``supersample`` 1, 2, 3; mip-mapped per tile, ``"mip"``; per pixel, ``"trilinear"``,
+  the one that meets the precision checks of ``supersample=3``: ``tests/test_patterns.py``,
+  ``tests/test_sim_render.py``) with three photometries:
+
+  - ``none``: geometry only (ray-plane homography on the lattice, maps, ``cv2.remap``, averaging);
+  - ``item 4``: what the issue's item 4 names: point light, cos^4 vignetting, auto exposure, the
+    circular field of view, blur 0.8 px and sensor noise 2 DN (the study's "clean" condition without
+    its JPEG);
+  - ``clean``: the same plus JPEG q90 (the "clean" condition: the frame as a video link delivers it);
 * the oblique scope at a head angle (``ImageRotation`` camera, and a tilted axis through its exact
   ``RayModel``): the cached lattice is looked up bilinearly at ``H^-1 u``.
 
 Times: CPU time per frame (``time.process_time``, one OpenCV thread, BLAS pinned to one thread by
 ``benchmarks/__main__``), median and minimum over ``repeats`` frames; on a loaded machine contention
-still inflates the median, the minimum is the better estimate of the cost. The last two rows are
+still inflates the median, the minimum is the better estimate of the cost. The last rows are
 wall-clock latency with OpenCV on all cores (``cv2.remap``, ``cv2.resize`` and the blur run in
 parallel; the numpy steps do not). ``ratio_to_target`` is median / 20 ms.
 
@@ -41,6 +44,11 @@ from endolab.sim import render as R
 from endolab.sim.rays import RayModel
 
 TARGET_MS = 20.0
+PHOTOMETRY_NOTES = {
+    "none": "geometry only",
+    "item 4": "lighting, vignetting, fov, blur 0.8, noise 2 DN",
+    "clean": "item 4 + JPEG q90",
+}
 
 
 def _pose(pattern) -> np.ndarray:
@@ -93,12 +101,12 @@ def _plate_frame():
 
 def _wall_rows(repeats: int) -> list[dict]:
     frame, photo = _plate_frame()
-    note = f"wall clock, OpenCV threads {cv2.getNumThreads()}, photometry as above"
+    note = f"wall clock, OpenCV threads {cv2.getNumThreads()}, clean photometry"
     return [
         _row(
             "1280 x 720 frame, all cores",
             ss,
-            "yes",
+            "clean",
             *wall_ms(lambda ss=ss: frame(supersample=ss, **photo), repeats)[:2],
             repeats,
             note,
@@ -129,7 +137,7 @@ def _rows(repeats: int) -> list[dict]:
         _row(
             "first frame (ray lattice of a new camera + render)",
             3,
-            "yes",
+            "clean",
             first,
             first,
             1,
@@ -138,84 +146,49 @@ def _rows(repeats: int) -> list[dict]:
     ]
     frame(supersample="mip")  # builds the texture's mip pyramid (cached)
     first_mip = 1e3 * (time.process_time() - t0) - first
-    rows.append(_row("first mip frame (pyramid + render)", "mip", "no", first_mip, first_mip, 1))
-    rows.append(
-        _row(
-            "1280 x 720 frame, mip-mapped",
-            "mip",
-            "no",
-            *_time(lambda: frame(supersample="mip"), repeats),
-            repeats,
-        )
-    )
-    rows.append(
-        _row(
-            "1280 x 720 frame, mip-mapped",
-            "mip",
-            "yes",
-            *_time(lambda: frame(supersample="mip", **photo), repeats),
-            repeats,
-            "lighting, fov, blur 0.8, noise 2 DN, JPEG q90",
-        )
-    )
-    for mode in ("trilinear",):
-        rows.append(
-            _row(
-                "1280 x 720 frame, mip-mapped",
-                mode,
-                "no",
-                *_time(lambda mode=mode: frame(supersample=mode), repeats),
-                repeats,
+    rows.append(_row("first mip frame (pyramid + render)", "mip", "none", first_mip, first_mip, 1))
+    photometries = {
+        "none": {},
+        "item 4": {**photo, "jpeg_quality": None},
+        "clean": photo,
+    }
+    for ss in ("trilinear", "mip", 1, 2, 3):
+        for name, kw in photometries.items():
+            rows.append(
+                _row(
+                    "1280 x 720 frame",
+                    ss,
+                    name,
+                    *_time(lambda ss=ss, kw=kw: frame(supersample=ss, **kw), repeats),
+                    repeats,
+                    PHOTOMETRY_NOTES[name],
+                )
             )
-        )
-        rows.append(
-            _row(
-                "1280 x 720 frame, mip-mapped",
-                mode,
-                "yes",
-                *_time(lambda mode=mode: frame(supersample=mode, **photo), repeats),
-                repeats,
-                "lighting, fov, blur 0.8, noise 2 DN, JPEG q90",
-            )
-        )
-    for ss in (1, 2, 3):
-        rows.append(
-            _row("1280 x 720 frame", ss, "no", *_time(lambda ss=ss: frame(supersample=ss), repeats), repeats)
-        )
-        rows.append(
-            _row(
-                "1280 x 720 frame",
-                ss,
-                "yes",
-                *_time(lambda ss=ss: frame(supersample=ss, **photo), repeats),
-                repeats,
-                "lighting, fov, blur 0.8, noise 2 DN, JPEG q90",
-            )
-        )
     rotated = E.OBLIQUE_30.camera_at(math.radians(70.0)).camera
-    rows.append(
-        _row(
-            "oblique, head at 70 deg (ImageRotation)",
-            3,
-            "yes",
-            *_time(lambda: frame(rotated, **photo), repeats),
-            repeats,
-            "bilinear lattice lookup",
-        )
-    )
     tilt, az = E.axis_tilt_for_decentre([15.0, 0.0], cam)
     tilted = E.oblique_scope(30.0, axis_tilt_rad=tilt, axis_tilt_azimuth_rad=az)
     rays = RayModel.oblique(tilted, math.radians(70.0))
-    rows.append(
-        _row(
-            "oblique, tilted axis (exact RayModel)",
-            3,
-            "yes",
-            *_time(lambda: frame(rays=rays, **photo), repeats),
-            repeats,
-            "O_IMG decentred 15 px",
+    for ss in ("trilinear", 3):
+        rows.append(
+            _row(
+                "oblique, head at 70 deg (ImageRotation)",
+                ss,
+                "clean",
+                *_time(lambda ss=ss: frame(rotated, supersample=ss, **photo), repeats),
+                repeats,
+                "bilinear lattice lookup",
+            )
         )
-    )
+        rows.append(
+            _row(
+                "oblique, tilted axis (exact RayModel)",
+                ss,
+                "clean",
+                *_time(lambda ss=ss: frame(rays=rays, supersample=ss, **photo), repeats),
+                repeats,
+                "O_IMG decentred 15 px",
+            )
+        )
     return rows
 
 

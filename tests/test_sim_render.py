@@ -359,6 +359,12 @@ def test_render_contracts():
         R.render_pattern(SMALL, cam, T, preset="paper001", conditions="foggy")
     with pytest.raises(InputError, match="jpeg_quality"):
         R.render_pattern(SMALL, cam, T, jpeg_quality=0)
+    with pytest.raises(InputError, match="fov_circle must be"):
+        R.render_pattern(SMALL, cam, T, fov_circle=(300.0, 200.0))
+    with pytest.raises(InputError, match="fov_circle radius"):
+        R.render_pattern(SMALL, cam, T, fov_circle=((300.0, 200.0), -5.0))
+    with pytest.raises(InputError, match="fov_soft_px"):
+        R.render_pattern(SMALL, cam, T, fov_circle=((300.0, 200.0), 150.0), fov_soft_px=0.0)
     with pytest.raises(InputError, match="supersample must be an integer >= 1, 'mip' or 'trilinear'"):
         R.render_pattern(SMALL, cam, T, supersample="bicubic")
     with pytest.raises(InputError, match="supersample"):
@@ -376,3 +382,83 @@ def test_render_contracts():
         RayModel(E.OBLIQUE_30.camera_at(0.5).camera, np.eye(3))
     with pytest.raises(InputError, match="board must be an endolab pattern"):
         TubePhantom("plate")
+
+
+# --------------------------------------------------------------------------------------------------
+# the renderer's shortcuts give what the long way gives
+
+
+def _texture_lattice_by_formula(d, G):
+    """The ray-plane texture coordinates written out (the renderer's first, three-pass version)."""
+    x, y, z = d[..., 0], d[..., 1], d[..., 2]
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        w = G[2, 0] * x + G[2, 1] * y + G[2, 2] * z
+        u = (G[0, 0] * x + G[0, 1] * y + G[0, 2] * z) / w
+        v = (G[1, 0] * x + G[1, 1] * y + G[1, 2] * z) / w
+    ok = (w > 0) & (np.abs(u) < 1e12) & (np.abs(v) < 1e12)
+    return np.stack([np.where(ok, u, R._FAR), np.where(ok, v, R._FAR)], axis=-1)
+
+
+def test_texture_lattice_matches_the_ray_plane_formula_including_misses():
+    rng = np.random.default_rng(3)
+    d = np.concatenate([rng.uniform(-1.5, 1.5, (40, 50, 2)), rng.uniform(0.2, 1.5, (40, 50, 1))], axis=-1)
+    d[0, :5] = np.nan  # no ray
+    d[1, 0] = [0.0, 0.0, -1.0]  # behind the camera for a board in front
+    T = looking_at(PLATE, (70, 0, 0), 60.0)  # steep: part of the view is above the horizon
+    G = np.array([[10.0, 0, -0.5], [0, 10.0, -0.5], [0, 0, 1]]) @ R._plane_homography(T)
+    expected = _texture_lattice_by_formula(d, G)
+    got = R._texture_lattice(d, G)
+    assert (expected[..., 0] == R._FAR).any() and (expected[..., 0] != R._FAR).any()
+    np.testing.assert_array_equal(got == R._FAR, expected == R._FAR)
+    hit = expected != R._FAR
+    np.testing.assert_allclose(got[hit], expected[hit], rtol=1e-12, atol=1e-9)
+
+
+@pytest.mark.parametrize("step", [1, 2, 3])
+def test_tile_maps_equal_the_whole_image_maps_on_any_rectangle(step):
+    """``_TileMaps`` interpolates only a rectangle's part of the lattice; its node bookkeeping must give
+    exactly the whole-image maps (``_subsample_map``), misses included."""
+    w, h = 200, 120
+    a, nx, ny = R._lattice(w, h, step)
+    gx, gy = np.meshgrid(a + step * np.arange(nx), a + step * np.arange(ny))
+    uv = np.stack([3.0 * gx + 0.01 * gy**2, 2.0 * gy - 0.3 * gx], axis=-1)
+    uv[ny // 3 : ny // 3 + 2, nx // 2] = R._FAR  # rays that miss
+    whole = R._subsample_map(uv, 1, step, w, h)
+    maps = R._TileMaps(uv, step, transpose=False)
+    # steps 1 and 2 interpolate with the same, exact weights; at step 3 cv2.resize's weights (1/3)
+    # round differently with the block's offset, 1e-5 relative: far below remap's 1/32-texel grid
+    tol = {"rtol": 0, "atol": 0} if step in (1, 2) else {"rtol": 2e-5, "atol": 1e-4}
+    for y0, y1, x0, x1 in [
+        (0, h, 0, w),
+        (0, 37, 0, 64),
+        (13, 71, 29, 200),
+        (119, 120, 199, 200),
+        (40, 50, 90, 110),
+    ]:
+        np.testing.assert_allclose(maps(0, y0, y1, x0, x1), whole[y0:y1, x0:x1], **tol)
+    level2 = maps(2, 13, 71, 29, 200)
+    expected = np.where(whole[13:71, 29:200] == R._FAR, R._FAR, (whole[13:71, 29:200] + 0.5) / 4 - 0.5)
+    np.testing.assert_allclose(level2, expected, rtol=1e-6, atol=1e-3)
+
+
+@pytest.mark.parametrize("sampling", ["mip", "trilinear"])
+def test_sampling_only_inside_the_field_of_view_changes_no_pixel(sampling, monkeypatch):
+    """The mip modes skip the pixels the field-of-view mask overwrites; the frames must be identical
+    to sampling every pixel, with the blur that reaches across the rim."""
+    preset = R.PRESETS["paper000"]
+    T = looking_at(PLATE, (20, 25, 10), 85.0)
+    kw = {**preset.options("clean"), "rng": None, "noise_sigma_dn": 0.0, "supersample": sampling}
+    fast = R.render_pattern(PLATE, preset.camera, T, **kw)
+    tiles = R._tiles
+    monkeypatch.setattr(R, "_tiles", lambda w, h, needed: tiles(w, h, None))
+    slow = R.render_pattern(PLATE, preset.camera, T, **kw)
+    np.testing.assert_array_equal(fast, slow)
+    (cx, cy), r = kw["fov_circle"]
+    boxes = [rect for _, rect in tiles(1280, 720, ((cx, cy), r))]
+    area = sum((y1 - y0) * (x1 - x0) for y0, y1, x0, x1 in boxes)
+    assert area < 0.9 * 1280 * 720  # the disk's bounding boxes leave out the corners
+    yy, xx = np.mgrid[0:720, 0:1280]
+    covered = np.zeros((720, 1280), bool)
+    for y0, y1, x0, x1 in boxes:
+        covered[y0:y1, x0:x1] = True
+    assert covered[np.hypot(xx - cx, yy - cy) < r].all()  # ... and keep every pixel of the disk

@@ -81,8 +81,9 @@ class RayModel:
         """
         if not isinstance(camera, CameraModel):
             raise InputError(f"camera must be an endolab.camera.CameraModel; got {type(camera).__name__}")
-        H = np.eye(3) if camera.rotation is None else camera.rotation.matrix()
-        return cls(camera.with_rotation(None), H)
+        if camera.rotation is None:
+            return cls(camera, np.eye(3))
+        return cls(camera.with_rotation(None), camera.rotation.matrix())
 
     @classmethod
     def oblique(cls, scope: ObliqueScope, theta_head_scope_rad: float) -> RayModel:

@@ -430,6 +430,7 @@ def clear_ray_cache() -> None:
     """Forget the cached ray lattices (to measure the first-frame cost, or to free memory)."""
     _base_directions.cache_clear()
     _base_complex.cache_clear()
+    _camera_rays.cache_clear()
 
 
 def _lattice_pixels(w: int, h: int, step: int) -> np.ndarray:
@@ -438,17 +439,29 @@ def _lattice_pixels(w: int, h: int, step: int) -> np.ndarray:
     return np.stack([gx, gy], axis=-1)
 
 
+@functools.lru_cache(maxsize=8)
+def _lattice_points(w: int, h: int, step: int) -> np.ndarray:
+    """The lattice nodes as homogeneous pixels ``(u, v, 1)``, (ny * nx, 1, 3) float64, read-only."""
+    pix = _lattice_pixels(w, h, step).reshape(-1, 1, 2)
+    pts = np.concatenate([pix, np.ones(pix.shape[:2] + (1,))], axis=-1)
+    pts.setflags(write=False)
+    return pts
+
+
 def _lookup(rays: RayModel, step: int) -> np.ndarray:
     """Directions ``(x_u, 1)`` (ny, nx, 3) at the output lattice nodes of a non-identity ray model: bilinear
     lookup of ``x_u`` in the cached base lattice at ``H^-1 u`` (grown as needed to cover it)."""
     w, h = rays.image_size
     a, nx, ny = _lattice(w, h, step)
-    u = _lattice_pixels(w, h, step).reshape(-1, 2)
-    hom = np.column_stack([u, np.ones(len(u))]) @ np.linalg.inv(rays.H_img_base).T
-    with np.errstate(divide="ignore", invalid="ignore"):
-        fx = (hom[:, 0] / hom[:, 2] - a) / step
-        fy = (hom[:, 1] / hom[:, 2] - a) / step
-    ok = np.isfinite(fx) & np.isfinite(fy) & (hom[:, 2] > 0)
+    # lattice index of the base pixel H^-1 u, (H^-1 u - a) / step, and 1 / w (> 0: in front) in one
+    # cv2.perspectiveTransform pass (see _texture_lattice)
+    A = np.array([[1.0 / step, 0.0, -a / step], [0.0, 1.0 / step, -a / step], [0.0, 0.0, 1.0]])
+    A = A @ np.linalg.inv(rays.H_img_base)
+    M = np.zeros((4, 4))
+    M[0, :3], M[1, :3], M[3, :3], M[2, 3] = A[0], A[1], A[2], 1.0
+    f = cv2.perspectiveTransform(_lattice_points(w, h, step), M).reshape(-1, 3)
+    fx, fy = f[:, 0], f[:, 1]
+    ok = np.isfinite(fx) & np.isfinite(fy) & (f[:, 2] > 0)
     over = 0.0
     if ok.any():
         over = max(-fx[ok].min(), -fy[ok].min(), fx[ok].max() - (nx - 1), fy[ok].max() - (ny - 1), 0.0)
@@ -471,8 +484,9 @@ def _bilinear(grid: np.ndarray, fx: np.ndarray, fy: np.ndarray) -> np.ndarray:
     ax, ay = (x - x0).astype(np.float32), (y - y0).astype(np.float32)
     flat = grid.ravel()
     i = y0 * W + x0
-    top = flat[i] + ax * (flat[i + 1] - flat[i])
-    bottom = flat[i + W] + ax * (flat[i + W + 1] - flat[i + W])
+    z00, z01, z10, z11 = (np.take(flat, i + k) for k in (0, 1, W, W + 1))  # np.take: 2x fancy indexing
+    top = z00 + ax * (z01 - z00)
+    bottom = z10 + ax * (z11 - z10)
     out = top + ay * (bottom - top)
     out[~inside] = complex(np.nan, np.nan)
     return out
@@ -520,17 +534,19 @@ def _check_in_front(T: np.ndarray, T_tex: np.ndarray, tex_shape) -> None:
 
 def _texture_lattice(d: np.ndarray, G: np.ndarray) -> np.ndarray:
     """Texture coordinates (ny, nx, 2) of directions ``d`` under ``G = T_texture_grid [r1 r2 t]^-1``;
-    ``_FAR`` where the ray misses the plane (behind the camera, parallel, or no ray)."""
-    x, y, z = d[..., 0], d[..., 1], d[..., 2]
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        w = G[2, 0] * x + G[2, 1] * y + G[2, 2] * z
-        iw = 1.0 / w
-        u = (G[0, 0] * x + G[0, 1] * y + G[0, 2] * z) * iw
-        v = (G[1, 0] * x + G[1, 1] * y + G[1, 2] * z) * iw
-    ok = (w > 0) & (np.abs(u) < 1e12) & (np.abs(v) < 1e12)  # False for NaN and inf
+    ``_FAR`` where the ray misses the plane (behind the camera, parallel, or no ray).
+
+    One ``cv2.perspectiveTransform`` pass of the 4 x 4 map ``d -> (G_0 d, G_1 d, 1, G_2 d)``: it returns
+    ``(u, v, 1 / w)``, and 0 for ``|w| <= DBL_EPSILON`` or NaN, so ``1 / w > 0`` is "in front"."""
+    M = np.zeros((4, 4))
+    M[0, :3], M[1, :3], M[3, :3], M[2, 3] = G[0], G[1], G[2], 1.0
+    P = cv2.perspectiveTransform(np.ascontiguousarray(d, dtype=float).reshape(-1, 1, 3), M).reshape(d.shape)
     uv = np.empty(d.shape[:2] + (2,))
-    uv[..., 0] = np.where(ok, u, _FAR)
-    uv[..., 1] = np.where(ok, v, _FAR)
+    cv2.mixChannels([P], [uv], [0, 0, 1, 1])  # (u, v), contiguous (numpy's strided copy is 5x slower)
+    with np.errstate(invalid="ignore"):
+        ok = (P[..., 2] > 0) & (np.maximum(np.abs(P[..., 0]), np.abs(P[..., 1])) < 1e12)  # False for NaN
+    if not ok.all():
+        uv[~ok] = _FAR
     return uv
 
 
@@ -598,23 +614,27 @@ def _along_columns(uv: np.ndarray) -> bool:
     return bool(abs(b[1] - a[1]) > abs(b[0] - a[0]))
 
 
-def _remap(tex: np.ndarray, maps: np.ndarray, background: int) -> np.ndarray:
+def _remap(tex: np.ndarray, maps: np.ndarray, background: int, out=None) -> np.ndarray:
     return cv2.remap(
-        tex, maps, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=int(background)
+        tex,
+        maps,
+        None,
+        cv2.INTER_LINEAR,
+        dst=out,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=int(background),
     )
 
 
 def _sample(
     tex: np.ndarray, uv: np.ndarray, background: int, ss: int, step: int, w: int, h: int
 ) -> np.ndarray:
-    """Texture sampled at every sub-sample and box-averaged to (h, w), float32 (``supersample=ss``)."""
+    """Texture sampled at every sub-sample and box-averaged to (h, w), uint8 (``supersample=ss``)."""
     tex_t = _transposed(tex) if _along_columns(uv) else None
     if tex_t is not None:  # same samples, read along the transposed texture's rows
         tex, uv = tex_t, np.ascontiguousarray(uv[..., ::-1])
     hi = _remap(tex, _subsample_map(uv, ss, step, w, h), background)
-    if ss > 1:
-        return cv2.resize(hi, (w, h), interpolation=cv2.INTER_AREA).astype(np.float32)
-    return hi.astype(np.float32)
+    return cv2.resize(hi, (w, h), interpolation=cv2.INTER_AREA) if ss > 1 else hi
 
 
 # --------------------------------------------------------------------------------------------------
@@ -665,13 +685,29 @@ def _mip_level(tex: np.ndarray, level: int, background: int) -> np.ndarray:
 _MIP_STRIDE = 4  # the footprint is evaluated at every 4th lattice node (8 px apart at map_step_px 2)
 
 
+@functools.lru_cache(maxsize=8)
+def _sub_lattice_visible(w: int, h: int, step: int, fov_circle) -> np.ndarray:
+    """The nodes of the mip sub-lattice (every ``_MIP_STRIDE``-th lattice node) inside the image and
+    (within one sub-lattice spacing) the field of view, (my, mx) bool."""
+    k = _MIP_STRIDE
+    a, nx, ny = _lattice(w, h, step)
+    px = a + k * step * np.arange(len(range(0, nx, k)))
+    py = a + k * step * np.arange(len(range(0, ny, k)))
+    inside = ((px >= 0) & (px <= w - 1))[None, :] & ((py >= 0) & (py <= h - 1))[:, None]
+    if fov_circle is not None:
+        (cx, cy), r0 = fov_circle
+        inside = inside & (np.hypot(px[None, :] - cx, py[:, None] - cy) < r0 + step * k)
+    inside.setflags(write=False)
+    return inside
+
+
 def _mip_lambda(uv: np.ndarray, step: int, w: int, h: int, fov_circle):
     """Mip level ``lambda = log2(rho / MIP_TEXELS_PER_PX)`` at a coarse sub-lattice (every
     ``_MIP_STRIDE``-th node), ``rho = max(|du/dx|, |du/dy|)`` texels per output pixel (central
     differences of the texture coordinates); nodes whose rays miss the plane get the median. Returns
     ``(lambda (my, mx) float32, the values that matter: inside the image and the field of view)``."""
     k = _MIP_STRIDE
-    sub = uv[::k, ::k]
+    sub = np.ascontiguousarray(uv[::k, ::k])  # (a strided view makes every difference below 10x slower)
     my, mx = sub.shape[:2]
     hit = sub[..., 0] > _FAR / 2
     spacing = float(k * step)
@@ -686,21 +722,16 @@ def _mip_lambda(uv: np.ndarray, step: int, w: int, h: int, fov_circle):
     ok[:, :-1] &= hit[:, 1:]
     ok[1:] &= hit[:-1]
     ok[:-1] &= hit[1:]
-    rho2 = np.maximum(np.einsum("...i,...i", gx, gx), np.einsum("...i,...i", gy, gy))
+    rho2 = np.maximum(gx[..., 0] ** 2 + gx[..., 1] ** 2, gy[..., 0] ** 2 + gy[..., 1] ** 2)
     with np.errstate(divide="ignore", invalid="ignore"):
         lam = 0.5 * np.log2(rho2) - math.log2(MIP_TEXELS_PER_PX)
     ok &= np.isfinite(lam)
-    a = -0.5 * (1 + step)
-    px = a + spacing * np.arange(mx)
-    py = a + spacing * np.arange(my)
-    inside = ok & ((px >= 0) & (px <= w - 1))[None, :] & ((py >= 0) & (py <= h - 1))[:, None]
-    if fov_circle is not None:
-        (cx, cy), r0 = fov_circle
-        inside &= np.hypot(px[None, :] - cx, py[:, None] - cy) < r0 + step * k
+    inside = ok & _sub_lattice_visible(w, h, step, fov_circle)
     if not ok.any():
         return np.zeros((my, mx), np.float32), np.zeros(0)
-    fill = float(np.median(lam[inside] if inside.any() else lam[ok]))
-    lam = np.where(ok, lam, fill).astype(np.float32)
+    if not ok.all():
+        lam = np.where(ok, lam, float(np.median(lam[inside] if inside.any() else lam[ok])))
+    lam = lam.astype(np.float32)
     return lam, lam[inside]
 
 
@@ -713,104 +744,197 @@ def _sample_mip(
     h: int,
     fov_circle=None,
     trilinear=False,
-):
+    needed=None,
+) -> np.ndarray:
     """Texture sampled once per pixel, bilinearly, from the mip levels matched to the pixel footprint
     (module docstring, "Mip-mapped sampling"): one level per tile, or with ``trilinear`` each pixel a
     blend of levels ``floor(lambda)`` and ``floor(lambda) + 1`` (weights ``1 - |lambda - l|``), ``lambda``
-    clipped to the range met in the visible field; each level is remapped only over the rectangle where
-    its weight is non-zero.
-    Returns ``(image (h, w) float32, levels used)``."""
+    clipped to the range met in the visible field. Only the pixels inside the disk ``needed``
+    (``((cx, cy), radius)`` px, or None: all) are sampled; the others are 0 (the field-of-view mask
+    overwrites them).
+    Returns the image, (h, w) uint8."""
     lam, vis = _mip_lambda(uv, step, w, h, fov_circle)
-    if vis.size:
-        lo, hi = float(np.percentile(vis, 0.5)), float(np.percentile(vis, 99.5))
-    else:
-        lo = hi = 0.0
+    lo, hi = (float(np.percentile(vis, 0.5)), float(np.percentile(vis, 99.5))) if vis.size else (0.0, 0.0)
     Lmin = max(0, int(math.floor(lo)))
     Lmax = max(Lmin, int(math.ceil(hi)))
-    maps = _subsample_map(uv, 1, step, w, h)
+    lam = np.clip(lam, np.float32(Lmin), np.float32(Lmax))
     transpose = _along_columns(uv)
-    if transpose:
-        maps = np.ascontiguousarray(maps[..., ::-1])
-    if Lmax == 0:  # the texture is nowhere finer than the target: level 0 everywhere
-        return _remap_level(tex, 0, maps, background, transpose).astype(np.float32), (0,)
+    maps = _TileMaps(uv, step, transpose)
+    pyramid = _levels(tex, Lmin, Lmax, background, transpose)
+    img = np.zeros((h, w), np.uint8)
+    node, a = float(_MIP_STRIDE * step), -0.5 * (1 + step)  # sub-lattice node j sits at a + node * j
+
+    def part(level, y0, y1, x0, x1, out=None):
+        return _remap_level(pyramid[level], maps(level, y0, y1, x0, x1), background, transpose, out)
+
+    def node_range(y0, y1, x0, x1):
+        # lambda's range over a rectangle: that of the sub-lattice nodes around it (bilinear
+        # interpolation stays within them)
+        j0, j1 = int((y0 - a) // node), int((y1 - 1 - a) // node) + 2
+        i0, i1 = int((x0 - a) // node), int((x1 - 1 - a) // node) + 2
+        nodes = lam[j0:j1, i0:i1]
+        return float(nodes.min()), float(nodes.max())
+
+    def one_level(item):
+        # the level nearest to the whole tile's footprint (0.7-1.4 x MIP_TEXELS_PER_PX texels per px
+        # at its mean); blur steps between tiles leave edge lines (and so corners) where they are:
+        # every level is a symmetric filter of the same texture
+        tile, (y0, y1, x0, x1) = item
+        level = 0 if Lmax == 0 else int(round(0.5 * sum(node_range(*tile))))
+        part(level, y0, y1, x0, x1, img[y0:y1, x0:x1])
+
+    if not trilinear or Lmax == 0:
+        for item in _tiles(w, h, needed):
+            one_level(item)
+        return img
+    full = _lambda_image(lam, step, w, h)
+
+    def blended(item):
+        _, (y0, y1, x0, x1) = item
+        lo_t, hi_t = node_range(y0, y1, x0, x1)
+        l0 = int(math.floor(lo_t))
+        l1 = min(Lmax, int(math.floor(hi_t)) + 1) if hi_t > l0 else l0
+        lt, out = full[y0:y1, x0:x1], img[y0:y1, x0:x1]
+        if l1 == l0:
+            part(l0, y0, y1, x0, x1, out)
+        elif l1 == l0 + 1:  # (1 - f) A + f B, f = lambda - l0 in [0, 1] here; rounded to 8 bits
+            f = cv2.subtract(lt, float(l0))
+            A, B = part(l0, y0, y1, x0, x1), part(l1, y0, y1, x0, x1)
+            cv2.blendLinear(A, B, cv2.subtract(1.0, f), f, dst=out)
+        elif (
+            l1 == l0 + 2
+        ):  # the same, twice: f = clip(lambda - l0, 0, 1), then g = clip(lambda - l0 - 1, 0, 1)
+            f = cv2.min(cv2.max(cv2.subtract(lt, float(l0)), 0.0), 1.0)
+            g = cv2.min(cv2.max(cv2.subtract(lt, float(l0 + 1)), 0.0), 1.0)
+            A, B, C = (part(level, y0, y1, x0, x1) for level in (l0, l0 + 1, l1))
+            AB = cv2.blendLinear(A, B, cv2.subtract(1.0, f), f)  # = B where lambda >= l0 + 1
+            cv2.blendLinear(AB, C, cv2.subtract(1.0, g), g, dst=out)
+        else:  # tent weights 1 - |lambda - l| over four or more levels
+            acc = np.zeros(lt.shape, np.float32)
+            for level in range(l0, l1 + 1):
+                wgt = np.float32(1.0) - np.abs(lt - np.float32(level))
+                np.maximum(wgt, np.float32(0.0), out=wgt)
+                acc += cv2.multiply(part(level, y0, y1, x0, x1), wgt, dtype=cv2.CV_32F)
+            out[...] = cv2.add(acc, 0.0, dtype=cv2.CV_8U)
+
+    for item in _tiles(w, h, needed):
+        blended(item)
+    return img
+
+
+def _lambda_image(lam: np.ndarray, step: int, w: int, h: int) -> np.ndarray:
+    """The sub-lattice's mip level ``lam`` (every ``_MIP_STRIDE``-th lattice node) bilinearly resized to
+    every pixel, (h, w) float32."""
     k = _MIP_STRIDE
     my, mx = lam.shape
-    lam_c = np.clip(lam, np.float32(Lmin), np.float32(Lmax))
-    img = np.empty((h, w), np.float32)
-    used = set()
-    if not trilinear:
-        # one level per tile, the nearest to the tile's footprint (0.7-1.4 x MIP_TEXELS_PER_PX texels per
-        # px at the tile's mean footprint); blur steps between tiles leave edge lines (and so corners)
-        # where they are: every level is a symmetric filter of the same texture
-        node = float(k * step)
-        for y0 in range(0, h, _MIP_TILE[1]):
-            y1 = min(h, y0 + _MIP_TILE[1])
-            j0, j1 = int(y0 // node), int(math.ceil((y1 + step) / node)) + 1
-            for x0 in range(0, w, _MIP_TILE[0]):
-                x1 = min(w, x0 + _MIP_TILE[0])
-                i0, i1 = int(x0 // node), int(math.ceil((x1 + step) / node)) + 1
-                lt = lam_c[j0:j1, i0:i1]
-                level = int(round(0.5 * (float(lt.min()) + float(lt.max()))))
-                m = maps[y0:y1, x0:x1]
-                img[y0:y1, x0:x1] = _remap_level(
-                    tex, level, m if level == 0 else _level_maps(m, level), background, transpose
-                )
-                used.add(level)
-        return img, tuple(sorted(used))
-    crop = (k * step - 1) // 2 + (1 + step) // 2  # sub-lattice node j sits at -(1 + step) / 2 + k step j
-    full = cv2.resize(lam_c, (mx * k * step, my * k * step), interpolation=cv2.INTER_LINEAR)
-    full = full[crop : crop + h, crop : crop + w]
+    crop = (k * step - 1) // 2 + (1 + step) // 2  # node j sits at -(1 + step) / 2 + k step j
+    full = cv2.resize(lam, (mx * k * step, my * k * step), interpolation=cv2.INTER_LINEAR)
+    return full[crop : crop + h, crop : crop + w]
 
-    def part(level, y0, y1, x0, x1):
-        m = maps[y0:y1, x0:x1]
-        used.add(level)
-        return _remap_level(tex, level, m if level == 0 else _level_maps(m, level), background, transpose)
 
+def _levels(tex, lo: int, hi: int, background: int, transpose: bool) -> dict:
+    """``{level: (image, its transpose or None)}`` for the mip levels ``lo .. hi`` (:func:`_mip_level`;
+    the transpose if ``transpose`` and it can be cached), built once per frame."""
+    if tex.flags.writeable:  # not cached: one chain of halvings
+        chain = [tex]
+        for _ in range(hi):
+            chain.append(_half(chain[-1], background))
+    else:
+        chain = [_mip_level(tex, level, background) if level >= lo else None for level in range(hi + 1)]
+    return {
+        level: (chain[level], _transposed(chain[level]) if transpose else None) for level in range(lo, hi + 1)
+    }
+
+
+def _tiles(w: int, h: int, needed):
+    """The ``_MIP_TILE`` tiles of a ``w x h`` image as ``(tile, rect)``, each ``(y0, y1, x0, x1)`` px
+    (end exclusive), ``rect`` the bounding box of the tile's pixels inside the disk ``needed``
+    (``((cx, cy), radius)``; None: the whole tile); tiles outside the disk are left out."""
+    out = []
     for y0 in range(0, h, _MIP_TILE[1]):
+        y1 = min(h, y0 + _MIP_TILE[1])
         for x0 in range(0, w, _MIP_TILE[0]):
-            y1, x1 = min(h, y0 + _MIP_TILE[1]), min(w, x0 + _MIP_TILE[0])
-            lt = full[y0:y1, x0:x1]
-            lo_t, hi_t = float(lt.min()), float(lt.max())
-            l0 = int(math.floor(lo_t))
-            l1 = min(Lmax, int(math.floor(hi_t)) + 1) if hi_t > l0 else l0
-            out = img[y0:y1, x0:x1]
-            if l1 == l0:
-                out[...] = part(l0, y0, y1, x0, x1)
-            elif l1 == l0 + 1:  # out = A + (lambda - l0) (B - A)
-                a = part(l0, y0, y1, x0, x1)
-                d = cv2.subtract(part(l1, y0, y1, x0, x1), a, dtype=cv2.CV_32F)
-                f = np.clip(lt - np.float32(l0), np.float32(0.0), np.float32(1.0))
-                cv2.add(cv2.multiply(d, f), a, dst=out, dtype=cv2.CV_32F)
-            else:  # tent weights 1 - |lambda - l| over three or more levels
-                out[...] = 0.0
-                for level in range(l0, l1 + 1):
-                    wgt = np.float32(1.0) - np.abs(lt - np.float32(level))
-                    np.maximum(wgt, np.float32(0.0), out=wgt)
-                    out += cv2.multiply(part(level, y0, y1, x0, x1), wgt, dtype=cv2.CV_32F)
-    return img, tuple(sorted(used))
+            x1 = min(w, x0 + _MIP_TILE[0])
+            rect = (y0, y1, x0, x1) if needed is None else _disk_box(y0, y1, x0, x1, needed)
+            if rect is not None:
+                out.append(((y0, y1, x0, x1), rect))
+    return out
+
+
+def _disk_box(y0: int, y1: int, x0: int, x1: int, disk):
+    """Bounding box ``(y0, y1, x0, x1)`` of the pixels of ``[x0, x1) x [y0, y1)`` whose centres lie in
+    ``disk`` (``((cx, cy), r)``), or None; the disk's extent is taken at the row (column) of the
+    rectangle nearest its centre."""
+    (cx, cy), r = disk
+    dy = max(y0 - cy, 0.0, cy - (y1 - 1))
+    dx = max(x0 - cx, 0.0, cx - (x1 - 1))
+    if dx * dx + dy * dy >= r * r:
+        return None
+    hw, hh = math.sqrt(r * r - dy * dy), math.sqrt(r * r - dx * dx)
+    bx0, bx1 = max(x0, math.floor(cx - hw)), min(x1, math.ceil(cx + hw) + 1)
+    by0, by1 = max(y0, math.floor(cy - hh)), min(y1, math.ceil(cy + hh) + 1)
+    if bx0 >= bx1 or by0 >= by1:
+        return None
+    return by0, by1, bx0, bx1
 
 
 _MIP_MODES = ("mip", "trilinear")
 _MIP_TILE = (256, 144)  # (w, h) px: each tile is remapped at its own level (two with trilinear)
 
 
-def _level_maps(maps: np.ndarray, level: int) -> np.ndarray:
-    """Level-0 texture coordinates to level ``level``'s: ``(u_0 + 0.5) / 2^L - 0.5`` (one pass); rays
-    that miss stay far outside."""
-    s = 0.5**level
-    return cv2.addWeighted(maps, s, maps, 0.0, 0.5 * s - 0.5)
+class _TileMaps:
+    """``cv2.remap`` maps of one rectangle of the image at one mip level, interpolated from the lattice's
+    texture coordinates as :func:`_subsample_map` does for the whole image (``supersample=1``), but
+    only over the rectangle and in level-``L`` texels, ``(u_0 + 0.5) / 2^L - 0.5``.
+
+    ``cv2.resize`` of lattice nodes ``n0 .. n1 - 1`` by ``step`` puts output pixel ``X`` (whole-image
+    index ``X + step``) at node ``(X + 0.5) / step + 0.5``, which is inside the block (no border
+    clamping) for ``n0 = floor((X0 + 0.5) / step + 0.5)`` and ``n1 = ceil((X1 - 0.5) / step + 0.5) + 1``.
+    Nodes next to a miss stay far outside (background), as in :func:`_subsample_map`."""
+
+    def __init__(self, uv: np.ndarray, step: int, transpose: bool):
+        lat = uv[..., ::-1] if transpose else uv
+        self.lat = np.ascontiguousarray(lat, dtype=np.float32)
+        miss = (uv[..., 0] <= _FAR / 2).astype(np.uint8)
+        self.far = cv2.dilate(miss, np.ones((3, 3), np.uint8)) if miss.any() else None
+        self.step = step
+
+    def _nodes(self, x0: int, x1: int) -> tuple[int, int]:
+        s = self.step
+        return math.floor((x0 + 0.5) / s + 0.5), math.ceil((x1 - 0.5) / s + 0.5) + 1
+
+    def __call__(self, level: int, y0: int, y1: int, x0: int, x1: int) -> np.ndarray:
+        s = self.step
+        (j0, j1), (i0, i1) = self._nodes(y0, y1), self._nodes(x0, x1)
+        sub = self.lat[j0:j1, i0:i1]
+        if level:
+            k = 0.5**level
+            sub = cv2.addWeighted(sub, k, sub, 0.0, 0.5 * k - 0.5)
+        size = ((i1 - i0) * s, (j1 - j0) * s)
+        oy, ox = y0 + s - j0 * s, x0 + s - i0 * s
+        if s == 1:
+            maps = np.ascontiguousarray(sub[oy : oy + y1 - y0, ox : ox + x1 - x0])
+        else:
+            maps = cv2.resize(sub, size, interpolation=cv2.INTER_LINEAR)[oy : oy + y1 - y0, ox : ox + x1 - x0]
+        if self.far is not None:
+            far = self.far[j0:j1, i0:i1]
+            if far.any():
+                maps = np.array(maps)
+                near = cv2.resize(far, size, interpolation=cv2.INTER_NEAREST)
+                maps[near[oy : oy + y1 - y0, ox : ox + x1 - x0] > 0] = _FAR
+        return maps
 
 
-def _remap_level(tex, level: int, maps: np.ndarray, background: int, transpose: bool) -> np.ndarray:
-    """``cv2.remap`` of mip level ``level`` at its texture coordinates ``maps`` (swapped if ``transpose``)."""
-    lev = _mip_level(tex, level, background)
+def _remap_level(level, maps: np.ndarray, background: int, transpose: bool, out=None) -> np.ndarray:
+    """``cv2.remap`` of a mip level ``(image, its transpose or None)`` (:func:`_levels`) at its texture
+    coordinates ``maps`` (swapped if ``transpose``), into ``out`` (uint8, the maps' shape) if given."""
+    lev, lev_t = level
     if transpose:
-        lev_t = _transposed(lev)
         if lev_t is None:
             maps = np.ascontiguousarray(maps[..., ::-1])
         else:
             lev = lev_t
-    return _remap(lev, maps, background)
+    return _remap(lev, maps, background, out)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -913,7 +1037,7 @@ def _standard_normal(rng: np.random.Generator, shape) -> np.ndarray:
     """Standard normal draws, float32: a uniform 16-bit index into :func:`_normal_table` (inverse-CDF
     sampling at 2^16 levels; 3-4 x faster than ``rng.standard_normal``, which took 9 of a frame's
     20 ms). Exact in distribution to 1 / 65536 in probability, within +-4.3 sigma."""
-    return _normal_table()[rng.integers(0, 65536, size=shape, dtype=np.uint16)]
+    return np.take(_normal_table(), rng.integers(0, 65536, size=shape, dtype=np.uint16))
 
 
 def _noise(img, noise_sigma_dn, gain_e_per_dn, rng) -> np.ndarray:
@@ -955,16 +1079,28 @@ def _fov_weights(w: int, h: int, cx: float, cy: float, radius: float, soft: floa
     return alpha, beta
 
 
+def _check_fov(fov_circle, fov_soft_px):
+    """``(((cx, cy), radius), soft)`` as floats (px), or ``(None, None)`` without a field of view."""
+    if fov_circle is None:
+        return None, None
+    try:
+        (cx, cy), radius = fov_circle
+        cx, cy = float(cx), float(cy)
+    except (TypeError, ValueError):
+        raise InputError(f"fov_circle must be ((cx, cy), radius) in px; got {fov_circle!r}") from None
+    r = check_positive(radius, "fov_circle radius")
+    return ((cx, cy), r), check_positive(fov_soft_px, "fov_soft_px")
+
+
 def _photometry(
     img, fov_circle, fov_soft_px, border, blur_sigma_px, noise_sigma_dn, gain_e_per_dn, rng, jpeg_quality
 ) -> np.ndarray:
-    """Field of view, blur, noise, 8 bits, JPEG; ``img`` (float32) is modified in place."""
+    """Field of view (checked by :func:`_check_fov`), blur, noise, 8 bits, JPEG; ``img`` (float32) is
+    modified in place."""
     if fov_circle is not None:
-        (cx, cy), radius = fov_circle
-        soft = check_positive(fov_soft_px, "fov_soft_px")
+        (cx, cy), r = fov_circle
         h, w = img.shape
-        r = check_positive(radius, "fov_circle radius")
-        alpha, beta = _fov_weights(w, h, float(cx), float(cy), r, soft, float(border))
+        alpha, beta = _fov_weights(w, h, cx, cy, r, fov_soft_px, float(border))
         np.multiply(img, alpha, out=img)
         np.add(img, beta, out=img)
     sigma = check_positive(blur_sigma_px, "blur_sigma_px", allow_zero=True)
@@ -997,10 +1133,16 @@ class _Frame:
     d: np.ndarray = field(repr=False)
 
 
+@functools.lru_cache(maxsize=16)
+def _camera_rays(camera: CameraModel) -> RayModel:
+    """``RayModel.of_camera``, kept per camera (building one validates a camera: about 1 ms)."""
+    return RayModel.of_camera(camera)
+
+
 def _frame(camera, rays, T_cam_grid, T_tex, tex_shape, step) -> tuple[_Frame, object]:
     T = _check_T(T_cam_grid)
     if rays is None:
-        rays = RayModel.of_camera(camera)
+        rays = _camera_rays(camera)
     elif isinstance(rays, RayModel):
         if rays.image_size != camera.image_size:
             raise InputError(f"rays is for {rays.image_size} px images but camera for {camera.image_size}")
@@ -1115,6 +1257,7 @@ def render_plane(
         T_tex = np.array([[ppm, 0, -0.5], [0, ppm, -0.5], [0, 0, 1.0]])
     else:
         T_tex = as_float_array(T_texture_grid, "T_texture_grid", (3, 3))
+    fov_circle, fov_soft = _check_fov(fov_circle, fov_soft_px)
     fr, rays = _frame(camera, rays, T_cam_grid, T_tex, tex.shape, step)
     if fr.back:
         if back_value is None:
@@ -1125,16 +1268,21 @@ def render_plane(
     w, h = camera.image_size
     uv = _texture_lattice(fr.d, fr.G)
     if ss is None:
-        img, _ = _sample_mip(tex, uv, background, step, w, h, fov_circle, trilinear=mip == "trilinear")
+        # the field-of-view mask is 0 from radius + soft / 2 on: nothing beyond needs sampling
+        needed = None if fov_circle is None else (fov_circle[0], fov_circle[1] + 0.5 * fov_soft + 1.0)
+        img = _sample_mip(tex, uv, background, step, w, h, fov_circle, mip == "trilinear", needed)
     else:
         img = _sample(tex, uv, background, ss, step, w, h)
-    if lighting is not None:
+    if lighting is not None:  # the reflectance (uint8) times the illumination, float32
         d = _lattice_directions(rays, w, h, _PHOTO_STEP) if step != _PHOTO_STEP else fr.d
-        np.multiply(img, _illumination(d, fr.T, lighting, _PHOTO_STEP, w, h, fov_circle), out=img)
+        E = _illumination(d, fr.T, lighting, _PHOTO_STEP, w, h, fov_circle)
+        img = cv2.multiply(img, E, dtype=cv2.CV_32F)
+    else:
+        img = img.astype(np.float32)
     return _photometry(
         img,
         fov_circle,
-        fov_soft_px,
+        fov_soft,
         float(border_value),
         blur_sigma_px,
         noise_sigma_dn,

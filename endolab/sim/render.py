@@ -39,23 +39,38 @@ Mip-mapped sampling (``supersample="mip"`` or ``"trilinear"``, opt-in)
 One bilinear sample per pixel from a level of a mip-map pyramid of the texture (exact 2 x 2 box means,
 padded with ``background``; built once per read-only texture and cached), the level chosen from the
 pixel footprint (texels per pixel from the lattice's texture coordinates, :data:`MIP_TEXELS_PER_PX`).
+The image is sampled in 256 x 144 px tiles, each only over its part of the field of view (the mask
+overwrites the rest: ``tests/test_sim_render.py`` checks the frames are identical), with its maps
+interpolated from the lattice at the tile's level (:class:`_TileMaps`).
 
-* ``"mip"``: one level per 256 x 144 px tile, so that a tile sees 0.9-1.8 texels per pixel. Geometry
-  alone 11 ms against 49 ms for ``supersample=3``. Measured against the truth on noise-free plate
-  renders: PnP within 0.013 mm / 0.006 deg and corner bias below 0.012 px (3 x 3 supersampling:
-  0.006 mm / 0.003 deg, 0.011 px), but the per-corner scatter is 1.3-2.2 x larger (rms 0.07-0.21 px
-  against 0.04-0.09 px): five ``tests/test_patterns.py`` checks (9 x 6 chessboard PnP at 0.02 deg,
-  partial-board labelling, board-size refusal) fail with it.
+* ``"mip"``: one level per tile, so that a tile sees 0.9-1.8 texels per pixel. Corner rms error on
+  noise-free plate renders 0.109 px against 0.064 px for ``supersample=3`` (PnP within 0.009 mm /
+  0.012 deg), and tile seams: three ``tests/test_patterns.py`` checks (partial-chessboard labelling,
+  board-size refusal) fail with it as the default.
 * ``"trilinear"``: every pixel blends the two levels around its own footprint (weights
-  ``1 - |lambda - l|``), twice the remap work where a tile spans two levels. Geometry alone 19 ms;
-  every render-detect-solve check of ``tests/test_patterns.py`` and ``tests/test_sim_render.py``
-  passed with it as the default (measured once), and the full-view chessboard and ChArUco PnP tests
-  run with it permanently (their ``sampling`` parameter).
+  ``1 - |lambda - l|``, ``cv2.blendLinear``, rounded to 8 bits as ``supersample=3``'s box average
+  is), twice the remap work. Corner rms 0.103 px (PnP within 0.007 mm / 0.011 deg); every
+  render-detect-solve check of ``tests/test_patterns.py`` and ``tests/test_sim_render.py`` passes
+  with it as the default, and the full-view chessboard and ChArUco PnP tests run with it permanently
+  (their ``sampling`` parameter). A blurrier ``MIP_TEXELS_PER_PX`` of 1.0 lowers the rms to 0.081 px
+  but loses 1.5 % of the corners (far markers no longer decode).
 
-Speeds from ``python -m benchmarks render`` (idle machine, one core, 1280 x 720 with the clean
-condition's photometry): ``supersample=3`` 67 ms, ``"trilinear"`` 28 ms, ``"mip"`` 19.9 ms per frame.
-Neither mip mode is the default: the experiments and the recorded sessions in ``data/`` were made with
-``supersample=3``, whose scatter is the smallest, and a default change would change their numbers.
+Speeds from ``python -m benchmarks render`` (idle machine, one core, 1280 x 720; median / minimum of
+31 frames), for geometry only, with item 4's photometry (lighting, vignetting, field of view, blur
+0.8 px, noise 2 DN) and with the clean condition's JPEG q90 on top:
+
+=================  ==============  ==============  ==============
+``supersample``    geometry        item 4          clean
+=================  ==============  ==============  ==============
+``"mip"``          8.9 / 8.0 ms    13.9 / 12.6 ms  18.6 / 16.7 ms
+``"trilinear"``    17.1 / 15.0 ms  20.3 / 18.6 ms  25.9 / 22.7 ms
+``2``              25.0 / 24.2 ms  31.6 / 28.8 ms  33.6 / 32.5 ms
+``3``              49.2 / 47.8 ms  55.1 / 52.5 ms  58.2 / 56.1 ms
+=================  ==============  ==============  ==============
+
+Corner precision of each mode: ``python -m benchmarks render_precision``. Neither mip mode is the
+default: ``supersample=3`` has the smallest scatter, and the experiments and the recorded sessions in
+``data/`` were made with it (a default change would change their numbers).
 
 Opaque boards: the texture is printed on the grid's ``-z`` side (``endolab.patterns``: z points into
 the print). A camera on the ``+z`` side sees the board's back, rendered as a uniform ``back_value``
@@ -544,7 +559,8 @@ def _texture_lattice(d: np.ndarray, G: np.ndarray) -> np.ndarray:
     uv = np.empty(d.shape[:2] + (2,))
     cv2.mixChannels([P], [uv], [0, 0, 1, 1])  # (u, v), contiguous (numpy's strided copy is 5x slower)
     with np.errstate(invalid="ignore"):
-        ok = (P[..., 2] > 0) & (np.maximum(np.abs(P[..., 0]), np.abs(P[..., 1])) < 1e12)  # False for NaN
+        finite = np.abs(uv) < 1e12  # False for NaN; (ny, nx, 2) bool, read pairwise as uint16 below
+        ok = (P[..., 2] > 0) & (finite.view(np.uint16)[..., 0] == 0x0101)
     if not ok.all():
         uv[~ok] = _FAR
     return uv
@@ -754,7 +770,7 @@ def _sample_mip(
     overwrites them).
     Returns the image, (h, w) uint8."""
     lam, vis = _mip_lambda(uv, step, w, h, fov_circle)
-    lo, hi = (float(np.percentile(vis, 0.5)), float(np.percentile(vis, 99.5))) if vis.size else (0.0, 0.0)
+    lo, hi = (float(q) for q in np.percentile(vis, [0.5, 99.5])) if vis.size else (0.0, 0.0)
     Lmin = max(0, int(math.floor(lo)))
     Lmax = max(Lmin, int(math.ceil(hi)))
     lam = np.clip(lam, np.float32(Lmin), np.float32(Lmax))
@@ -789,6 +805,14 @@ def _sample_mip(
         return img
     full = _lambda_image(lam, step, w, h)
 
+    def levels(first, last, y0, y1, x0, x1):
+        # the rectangle sampled at levels first .. last; each level's maps from the finer one's
+        m = maps(first, y0, y1, x0, x1)
+        for level in range(first, last + 1):
+            if level > first:
+                m = cv2.addWeighted(m, 0.5, m, 0.0, -0.25)  # one level coarser: (u + 0.5) / 2 - 0.5
+            yield _remap_level(pyramid[level], m, background, transpose)
+
     def blended(item):
         _, (y0, y1, x0, x1) = item
         lo_t, hi_t = node_range(y0, y1, x0, x1)
@@ -799,22 +823,20 @@ def _sample_mip(
             part(l0, y0, y1, x0, x1, out)
         elif l1 == l0 + 1:  # (1 - f) A + f B, f = lambda - l0 in [0, 1] here; rounded to 8 bits
             f = cv2.subtract(lt, float(l0))
-            A, B = part(l0, y0, y1, x0, x1), part(l1, y0, y1, x0, x1)
+            A, B = levels(l0, l1, y0, y1, x0, x1)
             cv2.blendLinear(A, B, cv2.subtract(1.0, f), f, dst=out)
-        elif (
-            l1 == l0 + 2
-        ):  # the same, twice: f = clip(lambda - l0, 0, 1), then g = clip(lambda - l0 - 1, 0, 1)
+        elif l1 == l0 + 2:  # the same twice: f = clip(lambda - l0, 0, 1), g = clip(lambda - l0 - 1, 0, 1)
             f = cv2.min(cv2.max(cv2.subtract(lt, float(l0)), 0.0), 1.0)
             g = cv2.min(cv2.max(cv2.subtract(lt, float(l0 + 1)), 0.0), 1.0)
-            A, B, C = (part(level, y0, y1, x0, x1) for level in (l0, l0 + 1, l1))
+            A, B, C = levels(l0, l1, y0, y1, x0, x1)
             AB = cv2.blendLinear(A, B, cv2.subtract(1.0, f), f)  # = B where lambda >= l0 + 1
             cv2.blendLinear(AB, C, cv2.subtract(1.0, g), g, dst=out)
         else:  # tent weights 1 - |lambda - l| over four or more levels
             acc = np.zeros(lt.shape, np.float32)
-            for level in range(l0, l1 + 1):
+            for level, sample in enumerate(levels(l0, l1, y0, y1, x0, x1), start=l0):
                 wgt = np.float32(1.0) - np.abs(lt - np.float32(level))
                 np.maximum(wgt, np.float32(0.0), out=wgt)
-                acc += cv2.multiply(part(level, y0, y1, x0, x1), wgt, dtype=cv2.CV_32F)
+                acc += cv2.multiply(sample, wgt, dtype=cv2.CV_32F)
             out[...] = cv2.add(acc, 0.0, dtype=cv2.CV_8U)
 
     for item in _tiles(w, h, needed):
@@ -1102,7 +1124,8 @@ def _photometry(
         h, w = img.shape
         alpha, beta = _fov_weights(w, h, cx, cy, r, fov_soft_px, float(border))
         np.multiply(img, alpha, out=img)
-        np.add(img, beta, out=img)
+        if border:  # beta = border (1 - alpha) is 0 for a black border
+            np.add(img, beta, out=img)
     sigma = check_positive(blur_sigma_px, "blur_sigma_px", allow_zero=True)
     if sigma > 0:
         img = cv2.GaussianBlur(img, (0, 0), sigma)

@@ -1,0 +1,73 @@
+"""What each sampling mode costs in corner precision (the other half of ``bench_render``'s speeds).
+
+Noise-free renders of the ChArUco endoscope plate through two cameras (``FORWARD_0`` and paper 000's
+1280 x 720 ``OBLIQUE_30`` frame) at six poses (70-100 mm, tilted up to 40 deg, rolled up to 200 deg),
+detected by ``endolab.patterns`` and solved by PnP. Rows, per ``supersample``: corners found, the
+largest per-axis mean error (bias), the rms and 99th percentile of the corner error against the
+projected truth (px), and the worst PnP error against the true pose (issue 3's check: 0.05 mm /
+0.02 deg).
+
+Run: ``python -m benchmarks render_precision`` (or ``make bench``).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from endolab import metrics, se3
+from endolab.camera import project_grid
+from endolab.patterns import CharucoBoard
+from endolab.sim import endoscopes as E
+from endolab.sim import render as R
+from endolab.solvers.pnp import solve_pnp
+
+POSES = [(20, -15, 10, 80), (0, 0, 0, 90), (30, 20, -40, 70), (-25, 10, 100, 100), (10, 35, 200, 85)]
+POSES += [(-35, -20, -150, 75)]  # (rx, ry, rz) deg, distance mm
+
+
+def _looking_at(pattern, angles_deg, distance_mm) -> np.ndarray:
+    p = pattern.points_grid
+    centre = (p.max(axis=0) + p.min(axis=0)) / 2
+    Rm = se3.exp_so3(np.radians(angles_deg))
+    return se3.from_R_t(Rm, -Rm @ centre + np.array([0.0, 0.0, distance_mm]))
+
+
+def _row(plate, cameras, supersample) -> dict:
+    errors, pnp = [], []
+    for cam in cameras:
+        for *angles, distance in POSES:
+            T = _looking_at(plate, angles, distance)
+            det = plate.detect(R.render_pattern(plate, cam, T, supersample=supersample))
+            errors.append(det.image_points - project_grid(det.object_points, T, cam))
+            pose = solve_pnp(det.object_points, det.image_points, cam)
+            pnp.append([metrics.trans_err_mm(pose.T_cam_grid, T), metrics.rot_err_deg(pose.T_cam_grid, T)])
+    e, pnp = np.concatenate(errors), np.asarray(pnp, float)
+    return {
+        "supersample": supersample,
+        "views": len(pnp),
+        "corners": len(e),
+        "bias_px": float(np.abs(e.mean(axis=0)).max()),
+        "rms_px": float(np.sqrt((e**2).sum(axis=1).mean())),
+        "p99_px": float(np.percentile(np.hypot(e[:, 0], e[:, 1]), 99)),
+        "pnp_max_mm": float(pnp[:, 0].max()),
+        "pnp_max_deg": float(pnp[:, 1].max()),
+    }
+
+
+def run() -> list[dict]:
+    """One row per sampling mode (module docstring)."""
+    plate = CharucoBoard.endoscope_plate()
+    cameras = (E.FORWARD_0.camera, R.PRESETS["paper000"].camera)
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        return [_row(plate, cameras, ss) for ss in (3, 2, "trilinear", "mip")]
+    finally:
+        cv2.setNumThreads(threads)
+
+
+if __name__ == "__main__":
+    from benchmarks.__main__ import _print_table
+
+    _print_table("bench_render_precision", run())

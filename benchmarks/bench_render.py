@@ -101,18 +101,21 @@ def _plate_frame():
 
 def _wall_rows(repeats: int) -> list[dict]:
     frame, photo = _plate_frame()
-    note = f"wall clock, OpenCV threads {cv2.getNumThreads()}, clean photometry"
-    return [
-        _row(
-            "1280 x 720 frame, all cores",
-            ss,
-            "clean",
-            *wall_ms(lambda ss=ss: frame(supersample=ss, **photo), repeats)[:2],
-            repeats,
-            note,
-        )
-        for ss in ("trilinear", 3)
-    ]
+    threads = cv2.getNumThreads()
+    rows = []
+    for ss in ("trilinear", 3):
+        for name, kw in (("item 4", {**photo, "jpeg_quality": None}), ("clean", photo)):
+            rows.append(
+                _row(
+                    "1280 x 720 frame, all cores",
+                    ss,
+                    name,
+                    *wall_ms(lambda ss=ss, kw=kw: frame(supersample=ss, **kw), repeats)[:2],
+                    repeats,
+                    f"wall clock, OpenCV threads {threads}",
+                )
+            )
+    return rows
 
 
 def _rows(repeats: int) -> list[dict]:

@@ -441,10 +441,10 @@ def test_tile_maps_equal_the_whole_image_maps_on_any_rectangle(step):
     np.testing.assert_allclose(level2, expected, rtol=1e-6, atol=1e-3)
 
 
-@pytest.mark.parametrize("sampling", ["mip", "trilinear"])
+@pytest.mark.parametrize("sampling", [2, "mip", "trilinear"])
 def test_sampling_only_inside_the_field_of_view_changes_no_pixel(sampling, monkeypatch):
-    """The mip modes skip the pixels the field-of-view mask overwrites; the frames must be identical
-    to sampling every pixel, with the blur that reaches across the rim."""
+    """Sampling skips the pixels the field-of-view mask overwrites; the frames must be identical to
+    sampling every pixel, with the blur that reaches across the rim."""
     preset = R.PRESETS["paper000"]
     T = looking_at(PLATE, (20, 25, 10), 85.0)
     kw = {**preset.options("clean"), "rng": None, "noise_sigma_dn": 0.0, "supersample": sampling}

@@ -25,7 +25,8 @@ Per frame only this is left:
    the pose, ``p_cam = x r1 + y r2 + t``), in front of the camera iff the third coordinate is > 0;
    texture coordinates ``T_texture_grid (x, y, 1)``;
 3. bilinear resize of the lattice's texture coordinates to the sub-sample positions, ``cv2.remap``,
-   ``INTER_AREA`` downsampling, photometry.
+   ``INTER_AREA`` downsampling (tile by tile, only over the tiles' parts inside the field of view,
+   whose mask overwrites the rest), photometry.
 
 The lattice has nodes every ``map_step_px`` output px; the map between them is interpolated (at step 2
 within 0.015 texel, p99 0.008, of exact per-sample rays on a tilted 1280 x 720 radtan render; images at
@@ -643,14 +644,24 @@ def _remap(tex: np.ndarray, maps: np.ndarray, background: int, out=None) -> np.n
 
 
 def _sample(
-    tex: np.ndarray, uv: np.ndarray, background: int, ss: int, step: int, w: int, h: int
+    tex: np.ndarray, uv: np.ndarray, background: int, ss: int, step: int, w: int, h: int, needed=None
 ) -> np.ndarray:
-    """Texture sampled at every sub-sample and box-averaged to (h, w), uint8 (``supersample=ss``)."""
+    """Texture sampled at every sub-sample and box-averaged to (h, w), uint8 (``supersample=ss``); tile
+    by tile (:func:`_tiles`), only inside the disk ``needed`` (None: everywhere; elsewhere 0)."""
     tex_t = _transposed(tex) if _along_columns(uv) else None
     if tex_t is not None:  # same samples, read along the transposed texture's rows
         tex, uv = tex_t, np.ascontiguousarray(uv[..., ::-1])
-    hi = _remap(tex, _subsample_map(uv, ss, step, w, h), background)
-    return cv2.resize(hi, (w, h), interpolation=cv2.INTER_AREA) if ss > 1 else hi
+    # the whole image's maps, sliced: per-tile maps (_TileMaps) would be resized with weights of
+    # 1 / (ss step), which round differently with the tile's offset when ss step is not a power of 2
+    maps = _subsample_map(uv, ss, step, w, h)
+    img = np.zeros((h, w), np.uint8)
+    for _, (y0, y1, x0, x1) in _tiles(w, h, needed):
+        hi = _remap(tex, maps[ss * y0 : ss * y1, ss * x0 : ss * x1], background)
+        if ss > 1:
+            cv2.resize(hi, (x1 - x0, y1 - y0), dst=img[y0:y1, x0:x1], interpolation=cv2.INTER_AREA)
+        else:
+            img[y0:y1, x0:x1] = hi
+    return img
 
 
 # --------------------------------------------------------------------------------------------------
@@ -1290,12 +1301,12 @@ def render_plane(
         tex = _uniform(tex.shape, _grey(back_value, "back_value"))
     w, h = camera.image_size
     uv = _texture_lattice(fr.d, fr.G)
+    # the field-of-view mask is 0 from radius + soft / 2 on: nothing beyond needs sampling
+    needed = None if fov_circle is None else (fov_circle[0], fov_circle[1] + 0.5 * fov_soft + 1.0)
     if ss is None:
-        # the field-of-view mask is 0 from radius + soft / 2 on: nothing beyond needs sampling
-        needed = None if fov_circle is None else (fov_circle[0], fov_circle[1] + 0.5 * fov_soft + 1.0)
         img = _sample_mip(tex, uv, background, step, w, h, fov_circle, mip == "trilinear", needed)
     else:
-        img = _sample(tex, uv, background, ss, step, w, h)
+        img = _sample(tex, uv, background, ss, step, w, h, needed)
     if lighting is not None:  # the reflectance (uint8) times the illumination, float32
         d = _lattice_directions(rays, w, h, _PHOTO_STEP) if step != _PHOTO_STEP else fr.d
         E = _illumination(d, fr.T, lighting, _PHOTO_STEP, w, h, fov_circle)

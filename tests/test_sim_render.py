@@ -462,3 +462,37 @@ def test_sampling_only_inside_the_field_of_view_changes_no_pixel(sampling, monke
     for y0, y1, x0, x1 in boxes:
         covered[y0:y1, x0:x1] = True
     assert covered[np.hypot(xx - cx, yy - cy) < r].all()  # ... and keep every pixel of the disk
+
+
+def test_ray_lookup_matches_undistortion_at_the_rotated_pixels_and_is_nan_behind():
+    """``_lookup``: x_u at ``H^-1 u`` by bilinear lookup in the cached lattice, against undistorting
+    those base pixels directly; for a homography whose horizon crosses the image, no ray (NaN) where
+    ``H^-1 u`` is behind (w <= 0)."""
+    from endolab.camera import undistort_points
+
+    base = E.FORWARD_0.camera
+    w, h = base.image_size
+    c = np.array([w / 2, h / 2])
+    Rz = se3.exp_so3([0.0, 0.0, 0.6])[:3, :3]
+    rotation = np.eye(3)
+    rotation[:2, :2], rotation[:2, 2] = Rz[:2, :2], c - Rz[:2, :2] @ c  # 34 deg about the centre
+    tilt = rotation.copy()
+    tilt[2, :2] = [2e-4, -1e-4]  # mildly projective
+    horizon = np.linalg.inv(np.array([[1.0, 0, 0], [0, 1.0, 0], [-1.0 / w, 0, 0.5]]))  # w <= 0 for u >= w / 2
+    f = float(base.K[0, 0])
+    for H in (rotation, tilt, horizon):
+        rays = RayModel(base, H)
+        d = R._lookup(rays, 2)
+        pix = R._lattice_pixels(w, h, 2).reshape(-1, 2)
+        hom = np.column_stack([pix, np.ones(len(pix))]) @ np.linalg.inv(rays.H_img_base).T
+        front = hom[:, 2] > 0
+        got = d.reshape(-1, 3)[:, :2]
+        assert np.isnan(got[~front]).all()
+        bp = hom[front, :2] / hom[front, 2:]
+        exact = undistort_points(bp, base, outside="nan")
+        # over the base image; FORWARD_0's strong lens (k1 -0.35) bends x_u most in its corners:
+        # measured p99 1.4e-3 / 2.0e-3 / 3.3e-3 px and max 2.2e-3 / 0.049 / 0.020 px (at the corners)
+        seen = (bp >= 0).all(axis=1) & (bp[:, 0] <= w - 1) & (bp[:, 1] <= h - 1)
+        assert seen.mean() > 0.15 and np.isfinite(got[front][seen]).all()
+        err = np.abs(got[front][seen] - exact[seen]).max(axis=1) * f  # px
+        assert np.percentile(err, 99) < 5e-3 and err.max() < 0.08

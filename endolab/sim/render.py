@@ -457,9 +457,8 @@ def _lattice_pixels(w: int, h: int, step: int) -> np.ndarray:
 
 @functools.lru_cache(maxsize=8)
 def _lattice_points(w: int, h: int, step: int) -> np.ndarray:
-    """The lattice nodes as homogeneous pixels ``(u, v, 1)``, (ny * nx, 1, 3) float64, read-only."""
-    pix = _lattice_pixels(w, h, step).reshape(-1, 1, 2)
-    pts = np.concatenate([pix, np.ones(pix.shape[:2] + (1,))], axis=-1)
+    """The lattice nodes as pixels ``(u, v)``, (ny * nx, 1, 2) float64, read-only."""
+    pts = np.ascontiguousarray(_lattice_pixels(w, h, step).reshape(-1, 1, 2))
     pts.setflags(write=False)
     return pts
 
@@ -469,21 +468,25 @@ def _lookup(rays: RayModel, step: int) -> np.ndarray:
     lookup of ``x_u`` in the cached base lattice at ``H^-1 u`` (grown as needed to cover it)."""
     w, h = rays.image_size
     a, nx, ny = _lattice(w, h, step)
-    # lattice index of the base pixel H^-1 u, (H^-1 u - a) / step, and 1 / w (> 0: in front) in one
-    # cv2.perspectiveTransform pass (see _texture_lattice)
+    # lattice index of the base pixel H^-1 u: (H^-1 u - a) / step, a homography of u
     A = np.array([[1.0 / step, 0.0, -a / step], [0.0, 1.0 / step, -a / step], [0.0, 0.0, 1.0]])
     A = A @ np.linalg.inv(rays.H_img_base)
-    M = np.zeros((4, 4))
-    M[0, :3], M[1, :3], M[3, :3], M[2, 3] = A[0], A[1], A[2], 1.0
-    f = cv2.perspectiveTransform(_lattice_points(w, h, step), M).reshape(-1, 3)
-    fx, fy = f[:, 0], f[:, 1]
-    ok = np.isfinite(fx) & np.isfinite(fy) & (f[:, 2] > 0)
-    over = 0.0
-    if ok.any():
-        over = max(-fx[ok].min(), -fy[ok].min(), fx[ok].max() - (nx - 1), fy[ok].max() - (ny - 1), 0.0)
+    pts = _lattice_points(w, h, step)
+    fx, fy = (c.ravel() for c in cv2.split(cv2.perspectiveTransform(pts, A)))
+    if A[2, 0] == 0.0 and A[2, 1] == 0.0:  # affine (an image rotation): every node in front
+        ok = None if A[2, 2] > 0 else np.zeros(len(fx), bool)
+    else:  # in front where w = A_2 (u, v, 1) > 0 (perspectiveTransform writes 0 for |w| <= eps)
+        u, v = pts[:, 0, 0], pts[:, 0, 1]
+        ok = A[2, 0] * u + A[2, 1] * v + A[2, 2] > 1e-15
+    if ok is not None and not ok.all():
+        fx, fy = np.where(ok, fx, np.nan), np.where(ok, fy, np.nan)
+    with np.errstate(invalid="ignore"):
+        lo = min(np.nanmin(fx, initial=np.inf), np.nanmin(fy, initial=np.inf))
+        hi_x, hi_y = np.nanmax(fx, initial=-np.inf), np.nanmax(fy, initial=-np.inf)
+    over = max(-lo, hi_x - (nx - 1), hi_y - (ny - 1), 0.0) if np.isfinite(lo) else 0.0
     pad = min(int(math.ceil(over / _PAD_QUANTUM)) * _PAD_QUANTUM, 4 * max(nx, ny))
     grid = _base_complex(rays.base, step, pad).reshape(ny + 2 * pad, nx + 2 * pad)
-    z = _bilinear(grid, np.where(ok, fx + pad, np.nan), np.where(ok, fy + pad, np.nan))
+    z = _bilinear(grid, fx + pad, fy + pad)
     d = np.empty((len(z), 3))
     d[:, 0], d[:, 1], d[:, 2] = z.real, z.imag, 1.0
     return d.reshape(ny, nx, 3)
@@ -492,9 +495,11 @@ def _lookup(rays: RayModel, step: int) -> np.ndarray:
 def _bilinear(grid: np.ndarray, fx: np.ndarray, fy: np.ndarray) -> np.ndarray:
     """Bilinear interpolation of ``grid`` (H, W) at fractional indices (N,) (x along W); NaN outside."""
     H, W = grid.shape
-    inside = (fx >= 0) & (fx <= W - 1) & (fy >= 0) & (fy <= H - 1)
-    x = np.where(inside, fx, 0.0)
-    y = np.where(inside, fy, 0.0)
+    with np.errstate(invalid="ignore"):
+        inside = (fx >= 0) & (fx <= W - 1) & (fy >= 0) & (fy <= H - 1)  # False for NaN
+    everywhere = bool(inside.all())
+    x = fx if everywhere else np.where(inside, fx, 0.0)
+    y = fy if everywhere else np.where(inside, fy, 0.0)
     x0 = np.minimum(x.astype(np.intp), W - 2)
     y0 = np.minimum(y.astype(np.intp), H - 2)
     ax, ay = (x - x0).astype(np.float32), (y - y0).astype(np.float32)
@@ -504,7 +509,8 @@ def _bilinear(grid: np.ndarray, fx: np.ndarray, fy: np.ndarray) -> np.ndarray:
     top = z00 + ax * (z01 - z00)
     bottom = z10 + ax * (z11 - z10)
     out = top + ay * (bottom - top)
-    out[~inside] = complex(np.nan, np.nan)
+    if not everywhere:
+        out[~inside] = complex(np.nan, np.nan)
     return out
 
 

@@ -18,6 +18,10 @@ from endolab import se3
 from endolab.camera import project_grid, project_points
 from endolab.errors import InputError
 from endolab.experiments import board_motion as bm
+from endolab.experiments.board_motion.acquisition import _acquisition, _measure_direct, _segment_truth
+from endolab.experiments.board_motion.corners import _usable
+from endolab.experiments.board_motion.params import _board, _true_camera
+from endolab.experiments.board_motion.protocol import _EMULATOR_SCENES, _recording_params
 from endolab.plotting import board_motion as bmplot
 from endolab.sim.trackers import GENERIC_4_MARKER_TOOL, POLARIS_SPECTRA, OpticalTracker
 
@@ -38,7 +42,7 @@ def noise_free_acquisitions():
         out[name] = (
             lay,
             {
-                m: bm.simulate_acquisition(NOISE_FREE, lay, _perfect_tracker(), bm._true_camera(), m, 12, rng)
+                m: bm.simulate_acquisition(NOISE_FREE, lay, _perfect_tracker(), _true_camera(), m, 12, rng)
                 for m in ("endoscope", "board")
             },
         )
@@ -51,7 +55,7 @@ def noise_free_acquisitions():
 def test_formulations_recover_noise_free_truth(noise_free_acquisitions, layout, method, solver):
     lay, acq = noise_free_acquisitions[layout]
     X, Y = bm.solve_method(
-        method, acq[bm.MOTION_OF[method]], NOISE_FREE, solver, camera=bm._true_camera(), pixel_sigma_px=0.1
+        method, acq[bm.MOTION_OF[method]], NOISE_FREE, solver, camera=_true_camera(), pixel_sigma_px=0.1
     )
     # PnP converges to ~1e-7 rad; Li's mixed-unit system (the paper's AX = YB) amplifies that ~10x
     tol = 1e-2 if (method, solver) == ("AX=YB", "paper") else 1e-3
@@ -65,8 +69,8 @@ def test_formulations_recover_noise_free_truth(noise_free_acquisitions, layout, 
             Y,
             ev.T_tracker_scope,
             ev.T_tracker_gridmarker,
-            bm._board(NOISE_FREE).points_grid,
-            bm._true_camera(),
+            _board(NOISE_FREE).points_grid,
+            _true_camera(),
         )
         assert bm.eq11_error_px(ev.uv, uv) < tol
 
@@ -83,8 +87,8 @@ def test_noise_free_acquisition_is_the_truth(noise_free_acquisitions):
 
 def test_eq10_chain_equals_direct_projection():
     rng = np.random.default_rng(11)
-    cam = bm._true_camera()
-    P = bm._board(NOISE_FREE).points_grid
+    cam = _true_camera()
+    P = _board(NOISE_FREE).points_grid
     lay = bm.build_layout(NOISE_FREE, "layout 2")
     V = bm.relative_views(NOISE_FREE, rng, 5)
     X, Y = lay.T_scope_cam, lay.T_gridmarker_grid
@@ -207,7 +211,7 @@ def session():
 
 def test_shipped_session_is_labelled_simulated_and_polled_the_planned_frames(session):
     assert session.manifest["simulated"] is True and session.manifest["status"] == "closed"
-    assert session.params == bm._recording_params(session.params.seed)
+    assert session.params == _recording_params(session.params.seed)
     assert session.trials == list(range(bm.RECORDED_TRIALS))
     for c in session.captures.values():
         np.testing.assert_array_equal(c["device_frame"], c["frame"])
@@ -230,17 +234,17 @@ def test_recorded_session_equals_direct_simulation(session):
     direct_acq = {}
     for (motion, trial), seg in segs.items():
         c = session.captures[(name, motion, trial)]
-        A, B = bm._measure_direct(scene, seg)
+        A, B = _measure_direct(scene, seg)
         assert np.abs(c["A"] - A).max() < 2e-4 and np.abs(c["B"] - B).max() < 2e-4
         np.testing.assert_allclose(c["t_s"], seg.t_exposure_s - seg.t_start_s, atol=2e-9)
         # the corners: re-rendered and re-detected here (the first 10 evaluation views, all the trial's)
         n = 10 if trial < 0 else seg.n_captures
-        truth = {k: v[:n] for k, v in bm._segment_truth(scene, seg).items()}
+        truth = {k: v[:n] for k, v in _segment_truth(scene, seg).items()}
         uv = bm.corner_views(params, truth["V"], seg.capture_seeds()[:n], "rendered")
         both = np.isfinite(uv) & np.isfinite(c["uv"][:n])
         np.testing.assert_array_equal(np.isfinite(uv), np.isfinite(c["uv"][:n]))
         assert np.abs(uv[both] - c["uv"][:n][both]).max() < 2e-3  # 1e-4 rounding; 2e-3: other OpenCV builds
-        direct_acq[(name, motion, trial)] = bm._acquisition(
+        direct_acq[(name, motion, trial)] = _acquisition(
             params, motion, A[:n], B[:n], uv, cal.camera, truth, c["t_s"][:n]
         )[0]
     rec_acq = {k: (v.subset(slice(0, 10)) if k[2] < 0 else v) for k, v in rec.acquisitions.items()}
@@ -281,12 +285,12 @@ def test_a_few_polls_through_the_emulator_equal_the_stream():
     """The emulator process plays recording_scene; the real driver reads what TrackerStream measures."""
     from endolab.acquire import EmulatedTrackerSource
 
-    params = bm._recording_params(2017)
+    params = _recording_params(2017)
     scene, segs = bm.layout_protocol(params, "layout 1", bm.make_tracker(params), range(bm.RECORDED_TRIALS))
     seg = segs[("board", -1)]
-    A, B = bm._measure_direct(scene, seg)
+    A, B = _measure_direct(scene, seg)
     scenario = {
-        "scene": bm._EMULATOR_SCENES["layout 1"],
+        "scene": _EMULATOR_SCENES["layout 1"],
         "seed": 2017,
         "clock": {"mode": "virtual", "scale": 1000.0},
     }
@@ -307,13 +311,13 @@ def test_a_few_polls_through_the_emulator_equal_the_stream():
 def test_rendered_corners_are_detected_near_the_truth_and_projected_ones_carry_the_assumed_noise():
     p = bm.Params()
     V = bm.relative_views(p, np.random.default_rng(8), 40)
-    P = bm._board(p).points_grid
-    true = np.array([project_points(se3.transform_points(T, P), bm._true_camera()) for T in V])
+    P = _board(p).points_grid
+    true = np.array([project_points(se3.transform_points(T, P), _true_camera()) for T in V])
     proj = bm.corner_views(p, V, [(1, i) for i in range(len(V))], "projected")
     assert np.std(proj - true) == pytest.approx(p.corner_noise_px, rel=0.1)
     rend = bm.corner_views(p, V[:4], [(2, i) for i in range(4)], "rendered")
     e = (rend - true[:4])[np.isfinite(rend)]
-    assert bm._usable(rend).all() and np.abs(e).max() < 0.3 and np.sqrt(np.mean(e**2)) < 0.15
+    assert _usable(rend).all() and np.abs(e).max() < 0.3 and np.sqrt(np.mean(e**2)) < 0.15
 
 
 def test_pixel_sigma_from_a_calibration_recovers_the_corner_noise():
@@ -450,7 +454,7 @@ def test_contracts(tmp_path):
         bm.solve_method("AX=ZB", None, bm.Params())
     lay = bm.build_layout(NOISE_FREE, "layout 1")
     acq = bm.simulate_acquisition(
-        NOISE_FREE, lay, _perfect_tracker(), bm._true_camera(), "board", 5, np.random.default_rng(0)
+        NOISE_FREE, lay, _perfect_tracker(), _true_camera(), "board", 5, np.random.default_rng(0)
     )
     with pytest.raises(InputError, match="pass camera="):
         bm.solve_method("AX=BYC", acq, NOISE_FREE, "ml")
@@ -465,4 +469,4 @@ def test_contracts(tmp_path):
     with pytest.raises(InputError, match="not an endolab session"):
         bm.load_session(tmp_path)
     with pytest.raises(InputError, match="n_poses must be integers >= 3"):
-        bm.poses_table(bm.Params(), (2, 5), camera=bm._true_camera())
+        bm.poses_table(bm.Params(), (2, 5), camera=_true_camera())

@@ -1,0 +1,196 @@
+"""Paper 001 end to end: calibrating a tracked endoscope by moving the board (AX = BYC) or the endoscope.
+
+Kim, Hong et al., "Effective calibration of an endoscope to an optical tracking system for medical
+augmented reality" (Cogent Engineering 2017, ``shared/papers/001_...``). A tracked calibration board
+(5 x 4 corners, 15 mm) is seen by a tracked 0-deg endoscope (720 x 576 px) under an NDI Polaris Spectra.
+Either the endoscope is moved over a static board (AX = XB, AX = YB) or the board is moved under a
+static endoscope (AX = BYC, paper Eq. 2-9). 30 trials of 30 poses in each of three layouts (Fig. 5);
+each result is scored on 50 held-out poses by the re-projection chain of Eq. 10 and the mean error of
+Eq. 11 (Fig. 6a), and the methods are compared by a one-sided t-test at 5 %.
+
+What this module simulates and computes (every choice the paper leaves open is stated here)
+--------------------------------------------------------------------------------------------
+* **Tracker**: :data:`~endolab.sim.trackers.POLARIS_SPECTRA` (paper 2.4) with its distance-dependent
+  model (:class:`~endolab.sim.trackers.OpticalTracker`: a fixed, smooth systematic field whose size
+  grows linearly across and quadratically along the viewing ray, plus jitter; every sphere measured,
+  the tool refitted). One tracker "world" (one systematic field) per run, shared by all layouts and
+  trials: it is one device. No parameter of it was chosen for this experiment.
+* **Layouts** (Fig. 5; the paper gives no distances, so these are **assumptions**, :data:`LAYOUTS`):
+  the board centre at ``board_depth_mm`` in front of the tracker, the endoscope looking at it from
+  ``working_distance_mm`` along a line tilted ``scope_tilt_deg`` from the tracker's axis, its shaft
+  pointing towards the tracker (``toward``: the head marker is nearer than the board) or away from it
+  (``away``: the head marker is farther). Layout 1: board at 1400 mm, scope toward (both near: scope
+  marker at 1054 mm). Layout 2 (endoscope far): board at 1400 mm, scope away (marker at 1746 mm).
+  Layout 3 (board far): board at 1850 mm, scope toward (marker at 1504 mm). (At first the board of
+  layouts 1 and 2 stood at 1300 mm; that put layout 1's scope marker on the Spectra volume's 950 mm
+  front face, and 90 % of the moving-endoscope poses left the volume: the paper reports no such loss
+  in layout 1.) With a rigid 300 mm scope the marker and the board cannot be more than about 400 mm
+  apart in depth. Each marker is mounted facing the tracker in the nominal pose (paper 2.4: "the
+  location and direction of the markers ... were carefully selected"). The tracker model has a volume
+  and a marker-facing limit but no occluders, so the line-of-sight losses the paper reports for layout 3
+  do not arise.
+* **Markers**: the scope marker :data:`~endolab.sim.trackers.GENERIC_SCOPE_TOOL` 300 mm behind the
+  camera, 40 mm off the shaft (:data:`~endolab.sim.endoscopes.FORWARD_0`); the board marker
+  :data:`~endolab.sim.trackers.GENERIC_4_MARKER_TOOL` in the board's plane ``board_marker_offset_mm``
+  (100 mm, **assumption**; the paper asks only that it be "sufficiently close") from the pattern centre.
+* **Views**: the same generator of relative views (:func:`~endolab.sim.motions.views_of_board`,
+  80-120 mm, view angle <= 35 deg, roll <= 45 deg; **assumptions**; the printed squares, not only the
+  20 inner corners, inside the image, as a chessboard detector needs) for both motions: moving the
+  endoscope (ME) puts the camera at ``T_grid_cam = inv(T_cam_grid_i)`` around the static board; moving
+  the board (MB) puts the board at ``T_cam_grid_i`` in front of the static camera. The relative motions
+  ``D`` have the same distribution; what differs is **where the markers travel** (Fig. 4: the scope
+  marker swings on a 380 mm lever when the endoscope turns, the board marker only 100 mm from the
+  board) and **who trembles**.
+* **The protocol as a motion script** (:func:`plan_segment`): one acquisition (a trial's 30 poses, or
+  the 50 evaluation poses) is a continuous-time ground-truth motion of the hand-held body through a
+  :class:`~endolab.sim.scene.SimScene`: it starts at its nominal pose, and for every candidate view
+  moves there in ``reaction_s + max(angle / hand_rate_deg_s, grip travel / hand_speed_mm_s)``
+  (screw motion), holds still for ``dwell_s``, and the image is taken; if a marker is not tracked there
+  (a sphere out of the volume, the marker facing away) the operator notices
+  within ``check_s`` and moves on to the next candidate (views whose board would leave the image are
+  never visited: the operator watches the video). All five timing constants are **assumptions**, equal
+  for both bodies: the script models no ergonomics (weight, cable, which hand), only geometry.
+* **Hand tremor**: the hand-held body (the endoscope in ME, the board in MB; the other rests on the
+  table or a holder, **assumption**) carries :func:`~endolab.sim.motions.physiological_tremor`
+  (0.1 mm, 8-12 Hz, about a grip 50 mm in front of the scope marker, or the board marker). Tremor seen
+  identically by camera and tracker cancels; it matters through their unsynchronised sampling: the
+  captured video frame is exposed at a uniformly random phase of the camera's 30 fps clock before the
+  button press, and paired with the tracker frame (Spectra 60 Hz) nearest its exposure, so the two
+  sample the trembling body up to half a tracker period apart. This is our model of the paper's
+  "hand tremor"; the paper quantifies none.
+* **Tracker samples** come from :class:`~endolab.sim.streams.TrackerStream` at those frames (the noise
+  of the emulator's 64-frame blocks), so that a session recorded through the NDI emulator process
+  (:func:`record_session`) and the direct simulation give the same numbers.
+* **Images** (``Params.corners``): ``"projected"`` (default): the true camera (with distortion)
+  projects the 20 corners, plus isotropic Gaussian noise ``corner_noise_px`` per axis (0.2 px,
+  **assumption**: typical sub-pixel chessboard detection). ``"rendered"``: each view is rendered by
+  :func:`endolab.sim.render.render_pattern` (paper 001 preset: 720 x 576, point light at the tip,
+  vignetting, ``render_conditions`` "clean": blur 0.8 px, noise 2 DN, JPEG q90; no circular field stop,
+  an **assumption**: with the preset's 270 px stop the 90 x 75 mm board would have to be twice as far)
+  and detected by :meth:`endolab.patterns.Chessboard.detect` (OpenCV's ``findChessboardCornersSB`` seed,
+  then endolab's verified growth); a view with fewer than 12 corners found, or not labelled absolutely,
+  is lost (a real operator would retake it; the script does not), and the corners a usable view misses
+  are left out of PnP, the ML and Eq. 11.
+* **Camera calibration** (paper 2.4, 3): Zhang (:func:`~endolab.solvers.camera_calib.calibrate_camera`,
+  5 distortion terms) on 30 such views; its RMS is reported beside the paper's 0.26 px (a consequence
+  of the corner model, not fitted). ``C_i`` is then PnP of each view with the calibrated camera
+  (OpenCV's iterative PnP).
+* **Solvers** (``Params.solvers``): ``"paper"``: AX = XB by Tsai & Lenz 1989
+  (``solve_hand_eye(method="tsai")``; the paper cites Tsai and does not name its AX = XB solver);
+  AX = YB by Li, Wang & Wu 2010's Kronecker system (``solve_robot_world(method="li")``, the method the
+  paper uses for its DX = YC step); AX = BYC by the paper's literal Eq. 7-9
+  (``solve_axbyc(method="paper001")``); all closed form, no refinement, as in the paper.
+  ``"endolab"``: the unit-independent closed forms (``kronecker`` for AX = XB and AX = YB,
+  ``rotation-first`` for AX = BYC). ``"ml"``: those closed forms refined by maximum likelihood on the
+  raw measurements (both tracked poses and the corners of every view; :mod:`endolab.solvers.handeye`)
+  with the noise a user would assume: each marker's pose covariance from a rigid fit of its spheres
+  under white, isotropic sphere error of the data sheet's RMS (:func:`tracker_pose_noise`), and the
+  corner noise implied by the camera calibration's RMS (:func:`pixel_sigma_from`). The tracker's real
+  error is mostly systematic (correlated between poses), which this model does not know.
+* **Eq. 10 scoring** needs ``X`` and the board-marker-to-board ``Y = T_gridmarker_grid``: AX = BYC
+  gives it; for AX = XB it is derived from X over the calibration poses,
+  ``Y = mean_i inv(B_i) A_i X inv(C_i)`` (chordal mean); for AX = YB its ``T_tracker_grid`` is turned
+  into ``Y = inv(mean_i B_i) T_tracker_grid`` through the (static) board marker's mean pose. Then
+  ``p = K [I 0] X^-1 A^-1 B Y P`` for the 50 evaluation poses, **with the calibrated distortion**
+  (Eq. 10 shows only K; the simulated scope has barrel distortion, k1 = -0.35, so dropping it would
+  measure the lens, not the calibration; ``eq10_distortion=False`` drops it).
+* **Evaluation poses**: one set of 50 held-out poses per layout and motion (the paper: "the results
+  were evaluated by using 50 different poses that were not used for the calibration process"), shared
+  by the 30 trials, acquired like the calibration poses; each method is scored on the set of its
+  **own motion** (ME methods on ME poses, AX = BYC on MB poses). The tracker's error at the evaluation
+  poses therefore enters the score, as in the paper. The table also gives every method scored on both
+  evaluation sets, and the error of X against the simulated truth.
+* **t-test**: one-sided, H1 "AX = BYC has the smaller mean error", at 5 %, **unpaired** Welch
+  (ME and MB are separate acquisitions; the paper used OriginPro and does not say which form).
+* **Acquisition times** (Fig. 6b): the paper's 93 s vs 141 s came from four volunteers. Ours are read
+  from the recorded session's host timestamps (the recorder's clock follows the emulator's virtual
+  clock), so they are the motion script's: they follow from the five timing assumptions and from the
+  geometry (how far the hand travels, how many candidate poses lose the line of sight); they say
+  nothing about people.
+* **Sources**: ``"simulate"`` runs all of this directly; ``"recorded"`` reads ``data/board_motion_001``
+  (:func:`record_session`: the tracker through the NDI emulator process, the real driver and the
+  crash-safe Recorder; rendered and detected corners; the first :data:`RECORDED_TRIALS` trials and the
+  evaluation sets of every layout), which the direct simulation reproduces to the BX reply's float32
+  quantisation (``tests/test_exp_board_motion.py``).
+* **Real data**: the Viking (tracked pattern: all three formulations) and NifTK (no pattern marker:
+  AX = XB and AX = YB) sets, with pose-consistency residuals ``X^-1 A^-1 B Y`` (or ``X^-1 A^-1 Y``)
+  against the measured ``T_cam_grid`` (mm, deg), in-sample and leave-one-out. These sets carry no image
+  points of held-out views, so Eq. 11 cannot be computed on them.
+
+Run ``python -m endolab.experiments.board_motion --record data/board_motion_001`` to regenerate the
+recorded session (about 3 min).
+
+Layout
+------
+:mod:`.params` (``Params``, ``PUBLISHED``, ``LAYOUTS``, the layouts, the tracker, the relative views),
+:mod:`.corners` (projected or rendered and detected corners, the camera calibration), :mod:`.protocol`
+(the motion script, the scenes, the emulator's scene factories), :mod:`.acquisition` (measuring the
+script: ``Acquisition``, ``Protocol``, ``simulate_protocol``), :mod:`.solving` (the solvers, Eq. 10/11,
+the t-test, the trial tables), :mod:`.tables` (times, corners, the mechanism, the real data, the distance
+and pose sweeps, the comparison with the paper), :mod:`.recording` (the recorded session, written and
+read), :mod:`.run` (``run``, ``Results``, the command line). Each imports only those before it;
+everything public is importable from ``endolab.experiments.board_motion``.
+"""
+
+from ...io.session import session_checksum as session_checksum
+from .acquisition import Acquisition as Acquisition
+from .acquisition import Protocol as Protocol
+from .acquisition import simulate_acquisition as simulate_acquisition
+from .acquisition import simulate_protocol as simulate_protocol
+from .corners import calibrate_intrinsics as calibrate_intrinsics
+from .corners import corner_views as corner_views
+from .corners import intrinsic_views as intrinsic_views
+from .corners import pixel_sigma_from as pixel_sigma_from
+from .params import CORNER_MODES as CORNER_MODES
+from .params import DEFAULT_SESSION as DEFAULT_SESSION
+from .params import LAYOUTS as LAYOUTS
+from .params import METHODS as METHODS
+from .params import MOTION_OF as MOTION_OF
+from .params import MOTIONS as MOTIONS
+from .params import PUBLISHED as PUBLISHED
+from .params import RECORDED_TRIALS as RECORDED_TRIALS
+from .params import SOLVERS as SOLVERS
+from .params import Layout as Layout
+from .params import Params as Params
+from .params import build_layout as build_layout
+from .params import make_tracker as make_tracker
+from .params import relative_views as relative_views
+from .protocol import Segment as Segment
+from .protocol import emulator_scene_layout_1 as emulator_scene_layout_1
+from .protocol import emulator_scene_layout_2 as emulator_scene_layout_2
+from .protocol import emulator_scene_layout_3 as emulator_scene_layout_3
+from .protocol import layout_protocol as layout_protocol
+from .protocol import plan_segment as plan_segment
+from .protocol import protocol_scene as protocol_scene
+from .protocol import recording_scene as recording_scene
+from .protocol import seeded_trial_protocol as seeded_trial_protocol
+from .recording import RecordedSession as RecordedSession
+from .recording import example_capture as example_capture
+from .recording import load_session as load_session
+from .recording import record_session as record_session
+from .run import Results as Results
+from .run import main as main
+from .run import params_dict as params_dict
+from .run import run as run
+from .solving import eq10_pose_chain as eq10_pose_chain
+from .solving import eq10_project as eq10_project
+from .solving import eq11_error_px as eq11_error_px
+from .solving import one_sided_ttest as one_sided_ttest
+from .solving import run_trials as run_trials
+from .solving import score_trials as score_trials
+from .solving import solve_method as solve_method
+from .solving import summary_table as summary_table
+from .solving import tracker_pose_noise as tracker_pose_noise
+from .solving import ttest_table as ttest_table
+from .tables import acquisition_time_table as acquisition_time_table
+from .tables import comparison_table as comparison_table
+from .tables import corner_comparison_table as corner_comparison_table
+from .tables import corner_error_table as corner_error_table
+from .tables import corner_timing as corner_timing
+from .tables import distance_table as distance_table
+from .tables import findings_table as findings_table
+from .tables import layout_table as layout_table
+from .tables import movement_table as movement_table
+from .tables import pose_time_table as pose_time_table
+from .tables import poses_table as poses_table
+from .tables import real_data_table as real_data_table

@@ -1,0 +1,186 @@
+"""Paper 001 end to end: calibrating a tracked endoscope by moving the board (AX = BYC) or the endoscope.
+
+The whole run (:func:`run`, :class:`Results`) and the command line that records the session
+(:func:`main`); the package docstring describes the experiment.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import pandas as pd
+
+from ...camera import CameraModel
+from ...errors import InputError
+from ...io.session import session_checksum
+from .acquisition import Protocol, simulate_protocol
+from .corners import calibrate_intrinsics, pixel_sigma_from
+from .params import Params, make_tracker
+from .protocol import _recording_params
+from .recording import load_session, record_session
+from .solving import score_trials, summary_table, ttest_table
+from .tables import (
+    acquisition_time_table,
+    comparison_table,
+    corner_error_table,
+    layout_table,
+    movement_table,
+    pose_time_table,
+    real_data_table,
+)
+
+
+@dataclass
+class Results:
+    """Everything :func:`run` computes (tables are pandas DataFrames)."""
+
+    params: Params
+    camera_rms_px: float
+    camera: CameraModel
+    trials: pd.DataFrame
+    summary: pd.DataFrame
+    ttests: pd.DataFrame
+    ttests_truth: pd.DataFrame
+    movement: pd.DataFrame
+    real: pd.DataFrame
+    comparison: pd.DataFrame
+    layouts: pd.DataFrame = field(default_factory=pd.DataFrame)
+    source: str = "simulate"
+    protocol: Protocol | None = None
+    acquisition_times: pd.DataFrame = field(default_factory=pd.DataFrame)
+    pose_times: pd.DataFrame = field(default_factory=pd.DataFrame)
+    corner_errors: pd.DataFrame = field(default_factory=pd.DataFrame)
+    pixel_sigma_px: float = float("nan")
+
+
+_ANALYSIS_FIELDS = {
+    "n_trials",
+    "layouts",
+    "solvers",
+    "axxb_method",
+    "axyb_method",
+    "axbyc_method",
+    "eq10_distortion",
+    "alpha",
+    "corners",
+}
+
+
+def _session_params(params: Params, recorded: Params) -> Params:
+    """The recording's scene parameters with the caller's analysis parameters (``corners``: the session's)."""
+    changed = [
+        f.name
+        for f in dataclasses.fields(Params)
+        if f.name not in _ANALYSIS_FIELDS and getattr(params, f.name) != getattr(recorded, f.name)
+    ]
+    if changed:
+        raise InputError(
+            f"the recorded session was made with other {changed} "
+            f"({', '.join(f'{n}={getattr(recorded, n)!r}' for n in changed)}); pass those, or use "
+            "source='simulate'"
+        )
+    keep = {n: getattr(params, n) for n in _ANALYSIS_FIELDS - {"corners"}}
+    return dataclasses.replace(recorded, **keep)
+
+
+def run(
+    params: Params | None = None, source: str = "simulate", *, session=None, progress: bool = False
+) -> Results:
+    """The whole experiment from ``source``.
+
+    Parameters
+    ----------
+    params : Params, optional
+    source : {"simulate", "recorded"}
+        ``"simulate"``: the protocol simulated directly (``params.n_trials`` trials, ``params.corners``).
+        ``"recorded"``: the session ``session`` (default ``data/board_motion_001``): its camera
+        calibration views, its first ``min(params.n_trials, 8)`` trials and evaluation sets, and the
+        acquisition times from its host timestamps; its scene parameters must equal ``params``' (the
+        analysis ones, solvers, methods, layouts, ``n_trials``, are taken from ``params``).
+    session : str or Path, optional
+    progress : bool
+        tqdm bars on the long loops.
+
+    Returns
+    -------
+    Results
+    """
+    params = Params() if params is None else params
+    if source == "simulate":
+        cal = calibrate_intrinsics(params)
+        proto = simulate_protocol(params, camera=cal.camera, progress=progress)
+    elif source == "recorded":
+        rs = load_session(session)
+        params = _session_params(params, rs.params)
+        cal = rs.calibrate()
+        proto = rs.protocol(
+            cal.camera, trials=range(min(params.n_trials, len(rs.trials))), layouts=params.layouts
+        )
+    else:
+        raise InputError(
+            f"source must be 'recorded' or 'simulate'; got {source!r} (paper 001 has no live source: it "
+            "needs a "
+            "tracked camera's video, which endolab does not capture for this experiment)"
+        )
+    sigma = pixel_sigma_from(cal)
+    trials = score_trials(params, proto, cal.camera, pixel_sigma_px=sigma, progress=progress)
+    summary = summary_table(trials)
+    tt = ttest_table(trials, params.alpha)
+    tt_truth = ttest_table(trials, params.alpha, column="X_trans_err_mm")
+    tracker = make_tracker(params)
+    times = acquisition_time_table(proto)
+    return Results(
+        params,
+        float(cal.rms_px),
+        cal.camera,
+        trials,
+        summary,
+        tt,
+        tt_truth,
+        movement_table(params, tracker),
+        real_data_table(params),
+        comparison_table(summary, tt, float(cal.rms_px), times),
+        layout_table(params),
+        source,
+        proto,
+        times,
+        pose_time_table(proto),
+        corner_error_table(proto),
+        sigma,
+    )
+
+
+def params_dict(params: Params) -> dict:
+    """Params as a plain dict (for figure sidecars)."""
+    return asdict(params)
+
+
+# --------------------------------------------------------------------------------------------------
+# command line
+
+
+def main(argv=None) -> int:
+    """``python -m endolab.experiments.board_motion --record data/board_motion_001 [--seed N] [--force]``."""
+    ap = argparse.ArgumentParser(
+        prog="python -m endolab.experiments.board_motion", description=__doc__.split("\n")[0]
+    )
+    ap.add_argument("--record", required=True, help="session folder to create, e.g. data/board_motion_001")
+    ap.add_argument("--seed", type=int, default=Params().seed)
+    ap.add_argument("--force", action="store_true", help="replace an existing folder")
+    args = ap.parse_args(argv)
+    path = Path(args.record)
+    if path.exists():
+        if not args.force:
+            raise SystemExit(f"{path} exists; pass --force to replace it")
+        import shutil
+
+        shutil.rmtree(path)
+    info = record_session(path, _recording_params(args.seed), progress=True)
+    info["sha256"] = session_checksum(path)
+    sys.stdout.write(json.dumps(info) + "\n")
+    return 0

@@ -1,0 +1,857 @@
+"""The tables of the experiment beyond the trials: acquisition times (Fig. 6b), the corners, the
+mechanism (Fig. 4), the real data, what the paper did not do (error against distance and against the
+number of poses, with the Cramer-Rao bound) and the comparison with the paper's conclusions.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+import pandas as pd
+
+from ... import se3
+from ...camera import CameraModel, project_points
+from ...errors import ConvergenceError, DegenerateInputError, InputError
+from ...io.datasets import load_niftk_handeye, load_viking_handeye
+from ...sim.trackers import POLARIS_SPECTRA, OpticalTracker, ToolGeometry
+from ...solvers import PoseNoise, solve_axbyc, solve_hand_eye, solve_robot_world
+from ...solvers.bounds import axbyc_bound, hand_eye_bound
+from .acquisition import Protocol, _progress_bar, simulate_acquisition, simulate_protocol
+from .corners import _corner_observations, _detect, _render_view, calibrate_intrinsics, pixel_sigma_from
+from .params import (
+    _EVAL,
+    METHODS,
+    MOTION_OF,
+    MOTIONS,
+    PUBLISHED,
+    Params,
+    _board,
+    _layout_from,
+    _true_camera,
+    build_layout,
+    make_tracker,
+    relative_views,
+)
+from .protocol import _check_trial_seeds, _trial_tracker
+from .solving import _methods, _rot_deg, _trans_mm, eq10_project, eq11_error_px, solve_method
+
+# --------------------------------------------------------------------------------------------------
+# acquisition times (Fig. 6b) and the corners
+
+
+def acquisition_time_table(protocol: Protocol) -> pd.DataFrame:
+    """Time to acquire each trial's poses (Fig. 6b), from the capture times of the protocol.
+
+    For a recorded protocol the capture times are the host timestamps of the session (the recorder's
+    clock runs on the emulator's virtual clock), for a simulated one the script's; either way they are
+    the motion script's times (module docstring), not a person's.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Per (layout, motion, trial >= 0): ``n_images``, ``time_s`` (start to the last image),
+        ``per_pose_s``, ``n_abandoned`` (poses visited but not tracked) and the source.
+    """
+    rows = []
+    for (name, motion, trial), t in protocol.times_s.items():
+        if trial < 0:
+            continue
+        rows.append(
+            {
+                "layout": name,
+                "motion": motion,
+                "trial": trial,
+                "n_images": len(t),
+                "time_s": float(t[-1]),
+                "per_pose_s": float(t[-1] / len(t)),
+                "n_abandoned": protocol.losses[(name, motion, trial)]["abandoned_not_tracked"],
+                "source": protocol.source,
+            }
+        )
+    return pd.DataFrame(rows).sort_values(["layout", "motion", "trial"], ignore_index=True)
+
+
+def pose_time_table(protocol: Protocol) -> pd.DataFrame:
+    """Per image: the time since the previous one (the first: since the start), s."""
+    rows = []
+    for (name, motion, trial), t in protocol.times_s.items():
+        if trial < 0:
+            continue
+        dt = np.diff(np.r_[0.0, t])
+        rows += [
+            {
+                "layout": name,
+                "motion": motion,
+                "trial": trial,
+                "pose": i,
+                "t_s": float(t[i]),
+                "dt_s": float(dt[i]),
+            }
+            for i in range(len(t))
+        ]
+    return pd.DataFrame(rows)
+
+
+def corner_error_table(protocol: Protocol) -> pd.DataFrame:
+    """The corners against the truth: RMS per axis, bias and maximum (px), per layout and motion.
+
+    Compares each acquisition's corners with the projection of the 20 board points at the true
+    ``T_cam_grid`` through the true camera: for projected corners this returns the assumed noise;
+    for rendered and detected corners it measures the renderer-plus-detector chain.
+    """
+    P = _board(protocol.params).points_grid
+    cam = _true_camera()
+    rows = []
+    for (name, motion, trial), acq in protocol.acquisitions.items():
+        if not len(acq):
+            continue
+        true = np.array([project_points(se3.transform_points(V, P), cam) for V in acq.T_cam_grid_true])
+        e = (acq.uv - true).reshape(-1, 2)
+        rows.append({"layout": name, "motion": motion, "trial": trial, "e": e[np.isfinite(e).all(1)]})
+    out = []
+    for (name, motion), d in pd.DataFrame(rows).groupby(["layout", "motion"], sort=False):
+        e = np.concatenate(list(d["e"]))
+        lost = sum(protocol.losses[(name, motion, k)]["lost_not_detected"] for k in d["trial"])
+        n_views = sum(len(protocol.acquisitions[(name, motion, k)]) for k in d["trial"])
+        out.append(
+            {
+                "layout": name,
+                "motion": motion,
+                "n_views": n_views,
+                "n_corners": len(e),
+                "corners_missing": n_views * len(P) - len(e),
+                "rms_per_axis_px": float(np.sqrt(np.mean(e**2))),
+                "bias_u_px": float(e[:, 0].mean()),
+                "bias_v_px": float(e[:, 1].mean()),
+                "max_px": float(np.abs(e).max()),
+                "n_views_not_detected": int(lost),
+                "corners": protocol.params.corners
+                if protocol.source == "simulate"
+                else "rendered (recorded)",
+            }
+        )
+    return pd.DataFrame(out)
+
+
+def corner_comparison_table(rendered: pd.DataFrame, projected: pd.DataFrame) -> pd.DataFrame:
+    """The same trials scored with rendered and with projected corners, side by side.
+
+    Trials with the same (layout, trial) index have the same script, tracker measurements and
+    tremor in both runs (:func:`layout_protocol`); only the corners (and the camera calibrated from
+    them) differ. Paired differences per (solver, layout, method), mean over the common trials.
+    """
+    keys = ["solver", "layout", "method", "trial"]
+    cols = ["eq11_px", "X_rot_err_deg", "X_trans_err_mm"]
+    m = rendered[keys + cols].merge(projected[keys + cols], on=keys, suffixes=("_rendered", "_projected"))
+    g = m.groupby(["solver", "layout", "method"], sort=False)
+    out = g.agg(
+        n_trials=("trial", "count"),
+        **{f"{c}_{s}": (f"{c}_{s}", "mean") for c in cols for s in ("rendered", "projected")},
+    ).reset_index()
+    out["eq11_rendered_minus_projected_px"] = out["eq11_px_rendered"] - out["eq11_px_projected"]
+    return out
+
+
+def corner_timing(params: Params, n_views: int = 10) -> pd.DataFrame:
+    """Measured time per view (ms) of each corner model on this machine: project, render, detect.
+
+    Not a benchmark (one run, whatever else the machine is doing); it decides how many views full
+    mode can afford to render.
+    """
+    rng = np.random.default_rng([params.seed, 13])
+    V = relative_views(params, rng, n_views)
+    P = _board(params).points_grid
+    t0 = time.perf_counter()
+    for T in V:
+        project_points(se3.transform_points(T, P), _true_camera())
+    t1 = time.perf_counter()
+    images = [_render_view(params, T, np.random.default_rng(i)) for i, T in enumerate(V)]
+    t2 = time.perf_counter()
+    found = sum(_detect(params, im) is not None for im in images)
+    t3 = time.perf_counter()
+    ms = 1e3 / n_views
+    return pd.DataFrame(
+        [
+            {"step": "project 20 corners", "ms_per_view": (t1 - t0) * ms, "views": n_views, "detected": ""},
+            {"step": "render 720 x 576", "ms_per_view": (t2 - t1) * ms, "views": n_views, "detected": ""},
+            {
+                "step": "detect (SB seed, growth)",
+                "ms_per_view": (t3 - t2) * ms,
+                "views": n_views,
+                "detected": found,
+            },
+        ]
+    )
+
+
+# --------------------------------------------------------------------------------------------------
+# the mechanism (Fig. 4) and the real data
+
+
+def movement_table(params: Params, tracker: OpticalTracker | None = None) -> pd.DataFrame:
+    """Fig. 4: how far each marker travels, and the tracker's error envelope where it goes.
+
+    For 30 poses of each motion in each layout: the RMS distance of the moving marker from its mean
+    position (mm), its depth range (mm), and the RMS of the tracker's systematic-error envelope at its
+    spheres (mm); plus the tip error expected from an orientation error: lever arm x angle.
+    """
+    tracker = make_tracker(params) if tracker is None else tracker
+    rows = []
+    for li, name in enumerate(params.layouts):
+        lay = build_layout(params, name)
+        rng = np.random.default_rng([params.seed, li, 999])
+        V = relative_views(params, rng, params.n_poses)
+        X, Y = lay.T_scope_cam, lay.T_gridmarker_grid
+        for motion in ("endoscope", "board"):
+            if motion == "endoscope":
+                T = lay.T_tracker_grid0 @ se3.inv(V) @ se3.inv(X)
+                tool = lay.scope_tool
+                # marker to the pattern centre at the nominal pose
+                p_centre = se3.transform_points(lay.T_tracker_grid0, _board(params).points_grid.mean(0))
+                lever = float(np.linalg.norm(p_centre - (lay.T_tracker_cam0 @ se3.inv(X))[:3, 3]))
+            else:
+                T = lay.T_tracker_cam0 @ V @ se3.inv(Y)
+                tool, lever = lay.board_tool, float(params.board_marker_offset_mm)
+            p = T[:, :3, 3]
+            spheres = np.einsum("nij,kj->nki", T[:, :3, :3], tool.p_tool_markers) + p[:, None]
+            env = tracker.systematic_envelope_rms_mm(spheres.reshape(-1, 3))
+            rows.append(
+                {
+                    "layout": name,
+                    "motion": motion,
+                    "marker": tool.name,
+                    "marker_rms_travel_mm": float(np.sqrt(np.mean(np.sum((p - p.mean(0)) ** 2, 1)))),
+                    "marker_depth_min_mm": float(-p[:, 2].max()),
+                    "marker_depth_max_mm": float(-p[:, 2].min()),
+                    "tracker_error_envelope_rms_mm": float(np.sqrt(np.mean(env**2))),
+                    "lever_marker_to_target_mm": lever,
+                    "tip_error_per_0.1deg_mm": lever * math.radians(0.1),
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+def _consistency(X, Y, A, B, C) -> tuple[np.ndarray, np.ndarray]:
+    """Per-view (trans mm, rot deg) of the predicted ``X^-1 A^-1 B Y`` (or ``X^-1 A^-1 Y``) vs C."""
+    pred = se3.inv(X) @ se3.inv(A) @ (Y if B is None else B @ Y)
+    return se3.trans_err_mm(pred, C), se3.rot_err_deg(pred, C)
+
+
+def _solve_real(method, A, B, C, params, solver):
+    m_xb, m_yb, m_byc = _methods(params, solver)
+    if method == "AX=XB":
+        X = solve_hand_eye(A, C, method=m_xb, refine=False).T_scope_cam
+        Yt = se3.average_transforms(A @ X @ C)
+        return X, (Yt if B is None else se3.average_transforms(se3.inv(B) @ Yt[None]))
+    if method == "AX=YB":
+        r = solve_robot_world(A, C, method=m_yb, refine=False)
+        return r.T_scope_cam, (
+            r.T_tracker_grid if B is None else se3.inv(se3.average_transforms(B)) @ r.T_tracker_grid
+        )
+    r = solve_axbyc(A, B, C, method=m_byc, refine=False)
+    return r.T_scope_cam, r.T_gridmarker_grid
+
+
+def real_data_table(params: Params | None = None) -> pd.DataFrame:
+    """Viking (all three) and NifTK (AX = XB, AX = YB) solved, with pose-consistency residuals.
+
+    In-sample: solved on all views, residual of each view. Leave-one-out: each view's residual when it
+    is left out of the solve. No image points of held-out views ship with these sets, so Eq. 11
+    cannot be computed: these residuals are pose-level (mm, deg). For Viking the AX = YB residual uses
+    the board marker's mean pose (the pattern moved or not: the data do not say which body moved).
+    """
+
+    params = Params() if params is None else params
+    solvers = [sv for sv in params.solvers if sv in ("paper", "endolab")]  # no corners ship for ML
+    sets = [("Viking", load_viking_handeye(), True)]
+    sets += [(f"NifTK session {s}", load_niftk_handeye(s), False) for s in (0, 1)]
+    rows = []
+    for name, d, tracked in sets:
+        A, C = d.T_tracker_scope, d.T_cam_grid
+        B = d.T_tracker_gridmarker if tracked else None
+        for solver, method in ((sv, m) for sv in solvers for m in METHODS):
+            if method == "AX=BYC" and not tracked:
+                continue
+            base = {"data": name, "solver": solver, "method": method, "n_views": len(A)}
+            try:
+                X, Y = _solve_real(method, A, B, C, params, solver)
+            except (InputError, DegenerateInputError) as exc:  # reported in the table, not hidden
+                rows.append({**base, "error": str(exc)[:120]})
+                continue
+            t_in, r_in = _consistency(X, Y, A, B, C)
+            loo_t, loo_r = [], []
+            if len(A) >= 5:
+                for i in range(len(A)):
+                    keep = np.arange(len(A)) != i
+                    try:
+                        Xi, Yi = _solve_real(
+                            method, A[keep], None if B is None else B[keep], C[keep], params, solver
+                        )
+                    except (InputError, DegenerateInputError):
+                        continue
+                    ti, ri = _consistency(
+                        Xi, Yi, A[i : i + 1], None if B is None else B[i : i + 1], C[i : i + 1]
+                    )
+                    loo_t.append(float(ti[0]))
+                    loo_r.append(float(ri[0]))
+            ref = d.saved.get("T_scope_cam", d.saved.get("T_scope_cam/tsai"))
+            rows.append(
+                {
+                    **base,
+                    "error": "",
+                    "residual_mean_mm": float(np.mean(t_in)),
+                    "residual_mean_deg": float(np.mean(r_in)),
+                    "loo_residual_mean_mm": float(np.mean(loo_t)) if loo_t else float("nan"),
+                    "loo_residual_mean_deg": float(np.mean(loo_r)) if loo_r else float("nan"),
+                    "X_vs_published_mm": _trans_mm(X, ref) if ref is not None else float("nan"),
+                    "X_vs_published_deg": _rot_deg(X, ref) if ref is not None else float("nan"),
+                    "eq11_px": float("nan"),
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+# --------------------------------------------------------------------------------------------------
+# what the paper did not do: error against distance from the tracker, with the Cramer-Rao bound
+
+
+def _pooled_pose_noise(tool: ToolGeometry, T_true: np.ndarray, worlds) -> PoseNoise:
+    """Covariance of ``(w, rho)`` of a tool measured at poses ``T_true`` over several tracker worlds.
+
+    The systematic field is a bias for one device; over devices ("worlds") it is a random error, and
+    that is how the bound treats it (white, one pooled 6 x 6 covariance for these poses).
+    """
+    errs = []
+    for trk in worlds:
+        s = trk.measure(tool, T_true)
+        ok = s.ok
+        w = se3.log_so3(np.swapaxes(T_true[ok, :3, :3], 1, 2) @ s.T_tracker_tool[ok, :3, :3])
+        errs.append(np.column_stack([w, s.T_tracker_tool[ok, :3, 3] - T_true[ok, :3, 3]]))
+    e = np.concatenate(errs)
+    return PoseNoise(covariance=e.T @ e / len(e) + np.diag([1e-12] * 3 + [1e-8] * 3))
+
+
+def distance_table(
+    params: Params,
+    depths_mm=(1400.0, 1700.0, 2000.0, 2300.0),
+    *,
+    n_trials: int = 5,
+    n_worlds: int = 8,
+    camera: CameraModel | None = None,
+    trial_seeds=None,
+) -> pd.DataFrame:
+    """Error against the board's distance from the tracker, ME vs MB, with the CRLB of X beside it.
+
+    Layout 1's geometry (scope toward the tracker) moved to each board depth; endolab's
+    unit-independent solvers (so that the comparison is about the data, not the solver); a fresh
+    tracker world per trial (``tracker_seed + trial``). The CRLB uses the true poses of the first
+    trial, the corner noise through the calibrated camera, and the tracker noise pooled per marker
+    over ``n_worlds`` worlds (:func:`_pooled_pose_noise`).
+
+    ``trial_seeds`` (dict of trial index -> seed): those trials draw their tracker world from
+    ``[seed, 102]`` and their acquisitions from ``[seed, depth]`` instead of the index (a study's
+    per-trial seeding, :mod:`endolab.studies.papers`).
+    """
+    seeds = _check_trial_seeds(trial_seeds, range(n_trials))
+    camera = calibrate_intrinsics(params).camera if camera is None else camera
+    P = _board(params).points_grid
+    worlds = [
+        OpticalTracker(POLARIS_SPECTRA, rng=np.random.default_rng([params.tracker_seed, 100 + k]))
+        for k in range(n_worlds)
+    ]
+    trackers = [_trial_tracker(params, trial, seeds) for trial in range(n_trials)]
+    rows = []
+    for depth in depths_mm:
+        lay = _layout_from(params, "sweep", (float(depth), "toward", f"board at {depth:.0f} mm"))
+        for trial in range(n_trials):
+            tracker = trackers[trial]
+            key = [seeds[trial], int(depth)] if trial in seeds else [params.seed, int(depth), trial]
+            rng = np.random.default_rng(key)
+            acq = {}
+            for motion in ("endoscope", "board"):
+                full = simulate_acquisition(
+                    params, lay, tracker, camera, motion, params.n_poses + params.n_eval_poses, rng
+                )
+                acq[motion] = (
+                    full.subset(slice(0, params.n_poses)),
+                    full.subset(slice(params.n_poses, None)),
+                )
+            if trial == 0:  # the scope marker's pooled noise, shared by AX = XB and AX = YB
+                nA_me = _pooled_pose_noise(lay.scope_tool, acq["endoscope"][0].T_tracker_scope_true, worlds)
+            for method in METHODS:
+                own = MOTION_OF[method]
+                cal, ev = acq[own]
+                X, Y = solve_method(method, cal, params, "endolab")
+                row = {
+                    "board_depth_mm": float(depth),
+                    "scope_marker_depth_mm": lay.scope_marker_depth_mm,
+                    "trial": trial,
+                    "method": method,
+                    "motion": own,
+                }
+                uv = eq10_project(
+                    X,
+                    Y,
+                    ev.T_tracker_scope,
+                    ev.T_tracker_gridmarker,
+                    P,
+                    camera,
+                    distortion=params.eq10_distortion,
+                )
+                row["eq11_px"] = eq11_error_px(ev.uv, uv)
+                row["X_rot_err_deg"] = _rot_deg(X, lay.T_scope_cam)
+                row["X_trans_err_mm"] = _trans_mm(X, lay.T_scope_cam)
+                if trial == 0:
+                    corners = _corner_observations(params, cal.uv, camera, max(params.corner_noise_px, 1e-3))
+                    nA = nA_me
+                    if method == "AX=BYC":
+                        nA = _pooled_pose_noise(lay.scope_tool, cal.T_tracker_scope_true, worlds)
+                        B_true = cal.T_tracker_gridmarker_true
+                        nB = _pooled_pose_noise(lay.board_tool, B_true, worlds)
+                        b = axbyc_bound(
+                            cal.T_tracker_scope_true,
+                            B_true,
+                            lay.T_scope_cam,
+                            lay.T_gridmarker_grid,
+                            tracker_noise=nA,
+                            gridmarker_noise=nB,
+                            corners=corners,
+                        )
+                    else:
+                        T_tg = cal.T_tracker_gridmarker_true[0] @ lay.T_gridmarker_grid
+                        b = hand_eye_bound(
+                            cal.T_tracker_scope_true, lay.T_scope_cam, T_tg, tracker_noise=nA, corners=corners
+                        )
+                    row["crlb_X_rot_rmse_deg"] = b.X_rot_rmse_deg
+                    row["crlb_X_trans_rmse_mm"] = b.X_trans_rmse_mm
+                rows.append(row)
+    t = pd.DataFrame(rows)
+    g = t.groupby(["board_depth_mm", "method"], sort=False)
+    out = g.agg(
+        scope_marker_depth_mm=("scope_marker_depth_mm", "first"),
+        eq11_mean_px=("eq11_px", "mean"),
+        X_rot_rmse_deg=("X_rot_err_deg", lambda v: float(np.sqrt(np.mean(v**2)))),
+        X_trans_rmse_mm=("X_trans_err_mm", lambda v: float(np.sqrt(np.mean(v**2)))),
+        crlb_X_rot_rmse_deg=("crlb_X_rot_rmse_deg", "first"),
+        crlb_X_trans_rmse_mm=("crlb_X_trans_rmse_mm", "first"),
+        n_trials=("trial", "count"),
+    )
+    return out.reset_index()
+
+
+def poses_table(
+    params: Params,
+    n_poses=(6, 10, 15, 20, 30, 45),
+    *,
+    n_trials: int = 5,
+    layout: str = "layout 1",
+    camera: CameraModel | None = None,
+    pixel_sigma_px: float | None = None,
+    n_worlds: int = 8,
+    progress: bool = False,
+    trial_seeds=None,
+) -> pd.DataFrame:
+    """Error against the number of calibration poses, every solver set, with the CRLB of X beside it.
+
+    One layout; per trial a fresh tracker world (``tracker_seed``, trial) and one acquisition of
+    ``max(n_poses)`` poses per motion, of which the first N are used (nested sets), scored on the
+    layout's evaluation sets. The CRLB uses the true poses of trial 0, the tracker noise pooled over
+    ``n_worlds`` worlds (:func:`_pooled_pose_noise`, the systematic field treated as random over
+    devices) and the corner noise ``pixel_sigma_px`` (default ``params.corner_noise_px``) through the
+    camera; an efficient estimator's RMS error over worlds would reach it.
+
+    ``trial_seeds`` (dict of trial index -> seed): those trials draw their tracker world from
+    ``[seed, 102]`` and their acquisitions from :func:`seeded_trial_protocol` instead of the index (a
+    study's per-trial seeding, :mod:`endolab.studies.papers`).
+
+    Returns
+    -------
+    pandas.DataFrame
+        Per (layout, n_poses, solver, method): ``X_rot_rmse_deg``, ``X_trans_rmse_mm``, ``eq11_mean_px``,
+        ``eq11_std_px``, ``n_trials`` (solves that succeeded), ``crlb_X_rot_rmse_deg``,
+        ``crlb_X_trans_rmse_mm``.
+    """
+    ns = sorted({int(n) for n in n_poses})
+    if not ns or ns[0] < 3:
+        raise InputError(f"n_poses must be integers >= 3; got {list(n_poses)}")
+    seeds = _check_trial_seeds(trial_seeds, range(n_trials))
+    if camera is None:
+        cal = calibrate_intrinsics(params)
+        camera = cal.camera
+        pixel_sigma_px = pixel_sigma_from(cal) if pixel_sigma_px is None else pixel_sigma_px
+    sigma = params.corner_noise_px if pixel_sigma_px is None else float(pixel_sigma_px)
+    p = dataclasses.replace(params, n_poses=ns[-1], layouts=(layout,))
+    lay = build_layout(p, layout)
+    P = _board(p).points_grid
+    worlds = [
+        OpticalTracker(POLARIS_SPECTRA, rng=np.random.default_rng([params.tracker_seed, 100 + k]))
+        for k in range(n_worlds)
+    ]
+    rows, bounds = [], []
+    bar = _progress_bar(progress, "poses sweep")
+    for trial in range(n_trials) if bar is None else bar(range(n_trials)):
+        tracker = _trial_tracker(params, trial, seeds)
+        own_seed = {trial: seeds[trial]} if trial in seeds else None
+        proto = simulate_protocol(p, camera=camera, tracker=tracker, trials=[trial], trial_seeds=own_seed)
+        acq = {m: proto.acquisitions[(layout, m, trial)] for m in MOTIONS}
+        ev = {m: proto.acquisitions[(layout, m, _EVAL)] for m in MOTIONS}
+        for n in ns:
+            for solver, method in ((sv, m) for sv in params.solvers for m in METHODS):
+                own = MOTION_OF[method]
+                sub = acq[own].subset(slice(0, n))
+                row = {"n_poses": n, "trial": trial, "solver": solver, "method": method}
+                try:
+                    X, Y = solve_method(method, sub, p, solver, camera=camera, pixel_sigma_px=sigma)
+                except (DegenerateInputError, ConvergenceError):
+                    rows.append({**row, "eq11_px": np.nan, "X_rot_err_deg": np.nan, "X_trans_err_mm": np.nan})
+                    continue
+                e = ev[own]
+                uv = eq10_project(
+                    X, Y, e.T_tracker_scope, e.T_tracker_gridmarker, P, camera, distortion=p.eq10_distortion
+                )
+                rows.append(
+                    {
+                        **row,
+                        "eq11_px": eq11_error_px(e.uv, uv),
+                        "X_rot_err_deg": _rot_deg(X, lay.T_scope_cam),
+                        "X_trans_err_mm": _trans_mm(X, lay.T_scope_cam),
+                    }
+                )
+        if trial == 0:
+            nA = {m: _pooled_pose_noise(lay.scope_tool, acq[m].T_tracker_scope_true, worlds) for m in MOTIONS}
+            nB = _pooled_pose_noise(lay.board_tool, acq["board"].T_tracker_gridmarker_true, worlds)
+            for n in ns:
+                for method in METHODS:
+                    sub = acq[MOTION_OF[method]].subset(slice(0, n))
+                    corners = _corner_observations(p, sub.uv, camera, max(sigma, 1e-3))
+                    if method == "AX=BYC":
+                        b = axbyc_bound(
+                            sub.T_tracker_scope_true,
+                            sub.T_tracker_gridmarker_true,
+                            lay.T_scope_cam,
+                            lay.T_gridmarker_grid,
+                            tracker_noise=nA["board"],
+                            gridmarker_noise=nB,
+                            corners=corners,
+                        )
+                    else:
+                        T_tg = sub.T_tracker_gridmarker_true[0] @ lay.T_gridmarker_grid
+                        b = hand_eye_bound(
+                            sub.T_tracker_scope_true,
+                            lay.T_scope_cam,
+                            T_tg,
+                            tracker_noise=nA["endoscope"],
+                            corners=corners,
+                        )
+                    bounds.append(
+                        {
+                            "n_poses": n,
+                            "method": method,
+                            "crlb_X_rot_rmse_deg": b.X_rot_rmse_deg,
+                            "crlb_X_trans_rmse_mm": b.X_trans_rmse_mm,
+                        }
+                    )
+    t = pd.DataFrame(rows)
+    t["layout"] = layout
+    g = t.groupby(["layout", "n_poses", "solver", "method"], sort=False)
+    out = g.agg(
+        X_rot_rmse_deg=("X_rot_err_deg", lambda v: float(np.sqrt(np.nanmean(v**2)))),
+        X_trans_rmse_mm=("X_trans_err_mm", lambda v: float(np.sqrt(np.nanmean(v**2)))),
+        eq11_mean_px=("eq11_px", "mean"),
+        eq11_std_px=("eq11_px", "std"),
+        n_trials=("eq11_px", "count"),
+    ).reset_index()
+    return out.merge(pd.DataFrame(bounds), on=["n_poses", "method"], how="left")
+
+
+# --------------------------------------------------------------------------------------------------
+# comparison with the paper
+
+
+def comparison_table(
+    summary: pd.DataFrame, ttests: pd.DataFrame, camera_rms_px: float, times: pd.DataFrame | None = None
+) -> pd.DataFrame:
+    """Ours beside the paper's conclusions, one row per claim and solver set."""
+    rows = [
+        {
+            "claim": "camera calibration RMS (px)",
+            "paper": PUBLISHED["camera_calibration_rms_px"],
+            "solver": "",
+            "ours": round(camera_rms_px, 3),
+        }
+    ]
+    solvers = summary.solver.unique() if "solver" in summary else [None]
+    for solver in solvers:
+        sm = summary if solver is None else summary[summary.solver == solver]
+        tt = ttests if solver is None else ttests[ttests.solver == solver]
+        gain = {}
+        for name, d in sm.groupby("layout", sort=False):
+            m = d.set_index("method")["eq11_mean_px"]
+            s = d.set_index("method")["eq11_std_px"]
+            p = tt[tt.layout == name].set_index("H1")["p_one_sided"]
+            p_xb, p_yb = p.get("AX=BYC < AX=XB", float("nan")), p.get("AX=BYC < AX=YB", float("nan"))
+            sig = bool(p_xb < 0.05 and p_yb < 0.05)
+            rows.append(
+                {
+                    "claim": f"{name}: AX=BYC more accurate (p < 0.05)",
+                    "paper": "yes",
+                    "solver": solver,
+                    "ours": f"{'yes' if sig else 'no'} (means {m['AX=XB']:.2f} / {m['AX=YB']:.2f} / "
+                    f"{m['AX=BYC']:.2f} px; p {p_xb:.2g}, {p_yb:.2g})",
+                }
+            )
+            rows.append(
+                {
+                    "claim": f"{name}: AX=BYC has the smallest spread (no peaks)",
+                    "paper": "yes",
+                    "solver": solver,
+                    "ours": "yes" if s.idxmin() == "AX=BYC" else f"no, {s.idxmin()}",
+                }
+            )
+            gain[name] = min(m["AX=XB"], m["AX=YB"]) - m["AX=BYC"]
+        rows.append(
+            {
+                "claim": "layout with the largest gain of AX=BYC",
+                "paper": PUBLISHED["largest_gain_layout"],
+                "solver": solver,
+                "ours": max(gain, key=gain.get),
+            }
+        )
+    if times is not None and len(times):
+        mean = times.groupby("motion")["time_s"].mean()
+        mb, me = mean.get("board", np.nan), mean.get("endoscope", np.nan)
+        ours = f"{mb:.0f} vs {me:.0f} (motion script, not people)"
+    else:
+        ours = "not simulated (came from volunteers)"
+    rows.append(
+        {
+            "claim": "acquisition time of 30 poses, MB vs ME (s)",
+            "paper": f"{PUBLISHED['acquisition_time_board_s']:.0f} vs "
+            f"{PUBLISHED['acquisition_time_endoscope_s']:.0f}",
+            "solver": "",
+            "ours": ours,
+        }
+    )
+    return pd.DataFrame(rows)
+
+
+def _means(summary: pd.DataFrame, solver: str) -> pd.DataFrame:
+    return summary[summary.solver == solver].pivot(index="layout", columns="method", values="eq11_mean_px")
+
+
+def findings_table(
+    summary: pd.DataFrame,
+    ttests: pd.DataFrame,
+    *,
+    camera_rms_px: float | None = None,
+    times: pd.DataFrame | None = None,
+    distance: pd.DataFrame | None = None,
+    poses: pd.DataFrame | None = None,
+    corners: pd.DataFrame | None = None,
+    movement: pd.DataFrame | None = None,
+    label: str = "",
+) -> pd.DataFrame:
+    """The paper's conclusions beside ours, in words, every number taken from the tables given.
+
+    Parameters
+    ----------
+    summary, ttests : pandas.DataFrame
+        From :func:`summary_table` and :func:`ttest_table` (the trials the claims are judged on).
+    camera_rms_px : float, optional
+    times : pandas.DataFrame, optional
+        :func:`acquisition_time_table`.
+    distance, poses : pandas.DataFrame, optional
+        :func:`distance_table`, :func:`poses_table`.
+    corners : pandas.DataFrame, optional
+        :func:`corner_comparison_table`.
+    movement : pandas.DataFrame, optional
+        :func:`movement_table`: checks whether the better method is the one whose moving marker stays
+        where the tracker's error envelope is smaller (the paper's mechanism, Fig. 4).
+    label : str
+        Says which trials ``summary`` holds (e.g. "30 simulated trials").
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns ``paper`` (the claim), ``solver``, ``verdict`` (holds / partly / does not hold / not
+        testable) and ``ours`` (the numbers, in words).
+    """
+    rows = []
+    layouts = list(dict.fromkeys(summary.layout))
+    for solver in dict.fromkeys(summary.solver):
+        m = _means(summary, solver)
+        tt = ttests[ttests.solver == solver]
+        sig = []
+        for name in layouts:
+            p = tt[tt.layout == name].set_index("H1")["p_one_sided"]
+            sig.append(bool(p.get("AX=BYC < AX=XB", 1.0) < 0.05 and p.get("AX=BYC < AX=YB", 1.0) < 0.05))
+        k = sum(sig)
+        means = "; ".join(
+            f"{name}: " + " / ".join(f"{m.loc[name, k]:.2f}" for k in METHODS) + " px" for name in layouts
+        )
+        where = ", ".join(n for n, s in zip(layouts, sig, strict=True) if s) or "none"
+        rows.append(
+            {
+                "paper": "moving the board (AX=BYC) is significantly more accurate than moving the "
+                "endoscope, "
+                "in all layouts (one-sided p < 0.05)",
+                "solver": solver,
+                "verdict": "holds" if k == len(layouts) else ("partly" if k else "does not hold"),
+                "ours": f"{label}: significant in {k} of {len(layouts)} layouts ({where}); mean Eq. 11 "
+                f"AX=XB / AX=YB / AX=BYC: {means}",
+            }
+        )
+        sm = summary[summary.solver == solver]
+        smallest = [
+            d.set_index("method")["eq11_std_px"].idxmin() == "AX=BYC"
+            for _, d in sm.groupby("layout", sort=False)
+        ]
+        mx = sm.groupby("method")["eq11_max_px"].max()
+        rows.append(
+            {
+                "paper": "AX=BYC is consistent, without the peak errors of the endoscope methods",
+                "solver": solver,
+                "verdict": "holds" if all(smallest) else ("partly" if any(smallest) else "does not hold"),
+                "ours": f"AX=BYC has the smallest spread in {sum(smallest)} of {len(smallest)} layouts; "
+                "largest single-trial error "
+                + ", ".join(f"{k} {mx.get(k, np.nan):.2f}" for k in METHODS)
+                + " px",
+            }
+        )
+        gain = {n: min(m.loc[n, "AX=XB"], m.loc[n, "AX=YB"]) - m.loc[n, "AX=BYC"] for n in layouts}
+        best = max(gain, key=gain.get)
+        rows.append(
+            {
+                "paper": "the gain of AX=BYC is largest in layout 1 (both near the tracker)",
+                "solver": solver,
+                "verdict": "holds" if best == PUBLISHED["largest_gain_layout"] else "does not hold",
+                "ours": "gain (best endoscope method minus AX=BYC): "
+                + ", ".join(f"{n} {g:+.2f} px" for n, g in gain.items()),
+            }
+        )
+    if movement is not None and len(movement):
+        env = movement.pivot(index="layout", columns="motion", values="tracker_error_envelope_rms_mm")
+        for solver in [sv for sv in dict.fromkeys(summary.solver) if sv != "paper"]:
+            m = _means(summary, solver)
+            agree, parts = 0, []
+            for name in layouts:
+                gain = min(m.loc[name, "AX=XB"], m.loc[name, "AX=YB"]) - m.loc[name, "AX=BYC"]
+                me, mb = env.loc[name, "endoscope"], env.loc[name, "board"]
+                agree += int(np.sign(gain) == np.sign(me - mb))
+                parts.append(f"{name}: envelope ME {me:.3f} / MB {mb:.3f} mm, gain of AX=BYC {gain:+.2f} px")
+            verdict = "holds" if agree == len(layouts) else ("partly" if agree else "does not hold")
+            rows.append(
+                {
+                    "paper": "moving the board wins because its marker moves less, through less tracker "
+                    "error (Fig. 4)",
+                    "solver": solver,
+                    "verdict": verdict,
+                    "ours": f"the method whose moving marker sees the smaller error envelope wins in {agree} "
+                    f"of {len(layouts)} layouts (" + "; ".join(parts) + ")",
+                }
+            )
+    if distance is not None and len(distance):
+        d = distance.sort_values("board_depth_mm")
+        lo, hi = d.board_depth_mm.min(), d.board_depth_mm.max()
+        grow = {
+            meth: (
+                g.X_trans_rmse_mm.iloc[0],
+                g.X_trans_rmse_mm.iloc[-1],
+                g.eq11_mean_px.iloc[0],
+                g.eq11_mean_px.iloc[-1],
+            )
+            for meth, g in d.groupby("method", sort=False)
+        }
+        up = all(v[3] > v[2] for v in grow.values())
+        rows.append(
+            {
+                "paper": "the board and the endoscope should be as close to the tracker as possible",
+                "solver": "endolab",
+                "verdict": "holds" if up else "partly",
+                "ours": f"from a board depth of {lo:.0f} to {hi:.0f} mm, Eq. 11 "
+                + ", ".join(
+                    f"{k} {v[2]:.2f} -> {v[3]:.2f} px (X {v[0]:.2f} -> {v[1]:.2f} mm RMS)"
+                    for k, v in grow.items()
+                ),
+            }
+        )
+    if poses is not None and len(poses):
+        n0 = 30 if 30 in set(poses.n_poses) else int(poses.n_poses.max())
+        q = poses[(poses.n_poses == n0)].set_index(["solver", "method"])
+        b = q.xs(q.index.get_level_values(0)[0], level="solver")["crlb_X_trans_rmse_mm"]
+        ach = q["X_trans_rmse_mm"]
+        best = {meth: ach.xs(meth, level="method").min() for meth in METHODS}
+        rows.append(
+            {
+                "paper": "the extra marker and the extra unknown Y of AX=BYC cost less than its gain",
+                "solver": "all",
+                "verdict": "holds" if best["AX=BYC"] < min(best["AX=XB"], best["AX=YB"]) else "does not hold",
+                "ours": f"at {n0} poses ({poses.layout.iloc[0]}), X translation RMS, best solver: "
+                f"AX=XB {best['AX=XB']:.3f}, AX=YB {best['AX=YB']:.3f}, AX=BYC {best['AX=BYC']:.3f} mm; "
+                f"Cramer-Rao bound AX=XB/YB {b['AX=XB']:.3f}, AX=BYC {b['AX=BYC']:.3f} mm",
+            }
+        )
+    if times is not None and len(times):
+        mean = times.groupby("motion")["time_s"].mean()
+        ab = times.groupby("motion")["n_abandoned"].mean()
+        faster = mean["board"] < mean["endoscope"]
+        rows.append(
+            {
+                "paper": f"moving the board is faster: {PUBLISHED['acquisition_time_board_s']:.0f} s against "
+                f"{PUBLISHED['acquisition_time_endoscope_s']:.0f} s for 30 poses (four volunteers)",
+                "solver": "",
+                "verdict": "not testable (people)",
+                "ours": f"our motion script takes {mean['board']:.0f} s moving the board and "
+                f"{mean['endoscope']:.0f} s "
+                f"moving the endoscope ({'board faster' if faster else 'endoscope faster'}), with "
+                f"{ab['board']:.1f} and {ab['endoscope']:.1f} poses per trial abandoned for line of sight; "
+                "the "
+                "script's hand speeds are assumptions, equal for both bodies",
+            }
+        )
+    if camera_rms_px is not None:
+        rows.append(
+            {
+                "paper": f"camera calibration RMS {PUBLISHED['camera_calibration_rms_px']} px",
+                "solver": "",
+                "verdict": "not comparable",
+                "ours": f"{camera_rms_px:.3f} px: a consequence of the assumed image model (blur, noise, "
+                "JPEG, or "
+                "the projected-corner noise), not of the method",
+            }
+        )
+    if corners is not None and len(corners):
+        # the paper's solvers are left out: their own scatter (Tsai, Li) swamps the corners' effect
+        c = corners[corners.solver.isin(["endolab", "ml"])].groupby("method")
+        c = c["eq11_rendered_minus_projected_px"].mean()
+        rows.append(
+            {
+                "paper": "(not in the paper) corners detected in rendered images instead of projected with "
+                "noise",
+                "solver": "",
+                "verdict": "",
+                "ours": "mean Eq. 11 change rendered - projected over the common trials, endolab's solvers "
+                "and ML: " + ", ".join(f"{k} {v:+.3f} px" for k, v in c.items()),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def layout_table(params: Params) -> pd.DataFrame:
+    """The layouts as placed: nominal depths of the board and of the scope marker (mm)."""
+    rows = []
+    for name in params.layouts:
+        lay = build_layout(params, name)
+        rows.append(
+            {
+                "layout": name,
+                "description": lay.description,
+                "board_marker_depth_mm": lay.board_depth_mm,
+                "scope_marker_depth_mm": lay.scope_marker_depth_mm,
+                "board_marker_offset_mm": params.board_marker_offset_mm,
+            }
+        )
+    return pd.DataFrame(rows)

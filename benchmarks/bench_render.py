@@ -19,10 +19,11 @@ view 560 px), the ChArUco endoscope plate at 85 mm tilted about 30 deg, its text
   ``RayModel``): the cached lattice is looked up bilinearly at ``H^-1 u``.
 
 Times: CPU time per frame (``time.process_time``, one OpenCV thread, BLAS pinned to one thread by
-``benchmarks/__main__``), median and minimum over ``repeats`` frames; on a loaded machine contention
-still inflates the median, the minimum is the better estimate of the cost. The last rows are
-wall-clock latency with OpenCV on all cores (``cv2.remap``, ``cv2.resize`` and the blur run in
-parallel; the numpy steps do not). ``ratio_to_target`` is median / 20 ms.
+``benchmarks/__main__``), median and minimum over ``repeats`` (31) frames, the configurations timed
+round-robin (``benchmarks._timing.interleaved_ms``) so that a noisy spell of the shared machine slows
+them alike; contention still inflates the median, the minimum is the better estimate of the cost.
+The last rows are wall-clock latency with OpenCV on all cores (``cv2.remap``, ``cv2.resize`` and the
+blur run in parallel; the numpy steps do not). ``ratio_to_target`` is median / 20 ms.
 
 Run: ``python -m benchmarks.bench_render`` (or ``make bench``).
 """
@@ -36,7 +37,7 @@ import time
 import cv2
 import numpy as np
 
-from benchmarks._timing import opencv_single_thread, time_ms, wall_ms
+from benchmarks._timing import interleaved_ms, opencv_single_thread
 from endolab import se3
 from endolab.patterns import CharucoBoard
 from endolab.sim import endoscopes as E
@@ -58,10 +59,6 @@ def _pose(pattern) -> np.ndarray:
     return se3.from_R_t(Rm, -Rm @ centre + np.array([0.0, 0.0, 85.0]))
 
 
-def _time(fn, repeats: int) -> tuple[float, float]:
-    return time_ms(fn, repeats)[:2]
-
-
 def _row(name, supersample, photometry, median_ms, min_ms, repeats, note="") -> dict:
     return {
         "name": name,
@@ -76,7 +73,7 @@ def _row(name, supersample, photometry, median_ms, min_ms, repeats, note="") -> 
     }
 
 
-def run(repeats: int = 15) -> list[dict]:
+def run(repeats: int = 31) -> list[dict]:
     """Time the renderer (see the module docstring); one row per configuration."""
     with opencv_single_thread():
         rows = _rows(repeats)
@@ -101,21 +98,17 @@ def _plate_frame():
 
 def _wall_rows(repeats: int) -> list[dict]:
     frame, photo = _plate_frame()
-    threads = cv2.getNumThreads()
-    rows = []
-    for ss in ("trilinear", 3):
-        for name, kw in (("item 4", {**photo, "jpeg_quality": None}), ("clean", photo)):
-            rows.append(
-                _row(
-                    "1280 x 720 frame, all cores",
-                    ss,
-                    name,
-                    *wall_ms(lambda ss=ss, kw=kw: frame(supersample=ss, **kw), repeats)[:2],
-                    repeats,
-                    f"wall clock, OpenCV threads {threads}",
-                )
-            )
-    return rows
+    photometries = {"item 4": {**photo, "jpeg_quality": None}, "clean": photo}
+    fns = {
+        (ss, name): (lambda ss=ss, kw=kw: frame(supersample=ss, **kw))
+        for ss in ("trilinear", 3)
+        for name, kw in photometries.items()
+    }
+    note = f"wall clock, OpenCV threads {cv2.getNumThreads()}"
+    times = interleaved_ms(fns, repeats, clock=time.perf_counter)
+    return [
+        _row("1280 x 720 frame, all cores", ss, name, *times[ss, name], repeats, note) for ss, name in fns
+    ]
 
 
 def _rows(repeats: int) -> list[dict]:
@@ -150,52 +143,29 @@ def _rows(repeats: int) -> list[dict]:
     frame(supersample="mip")  # builds the texture's mip pyramid (cached)
     first_mip = 1e3 * (time.process_time() - t0) - first
     rows.append(_row("first mip frame (pyramid + render)", "mip", "none", first_mip, first_mip, 1))
-    photometries = {
-        "none": {},
-        "item 4": {**photo, "jpeg_quality": None},
-        "clean": photo,
+    photometries = {"none": {}, "item 4": {**photo, "jpeg_quality": None}, "clean": photo}
+    fns = {
+        ("1280 x 720 frame", ss, name, PHOTOMETRY_NOTES[name]): (
+            lambda ss=ss, kw=kw: frame(supersample=ss, **kw)
+        )
+        for ss in ("trilinear", "mip", 1, 2, 3)
+        for name, kw in photometries.items()
     }
-    for ss in ("trilinear", "mip", 1, 2, 3):
-        for name, kw in photometries.items():
-            rows.append(
-                _row(
-                    "1280 x 720 frame",
-                    ss,
-                    name,
-                    *_time(lambda ss=ss, kw=kw: frame(supersample=ss, **kw), repeats),
-                    repeats,
-                    PHOTOMETRY_NOTES[name],
-                )
-            )
     rotated = E.OBLIQUE_30.camera_at(math.radians(70.0)).camera
     tilt, az = E.axis_tilt_for_decentre([15.0, 0.0], cam)
     tilted = E.oblique_scope(30.0, axis_tilt_rad=tilt, axis_tilt_azimuth_rad=az)
     rays = RayModel.oblique(tilted, math.radians(70.0))
     for ss in ("trilinear", 3):
-        rows.append(
-            _row(
-                "oblique, head at 70 deg (ImageRotation)",
-                ss,
-                "clean",
-                *_time(lambda ss=ss: frame(rotated, supersample=ss, **photo), repeats),
-                repeats,
-                "bilinear lattice lookup",
-            )
-        )
-        rows.append(
-            _row(
-                "oblique, tilted axis (exact RayModel)",
-                ss,
-                "clean",
-                *_time(lambda ss=ss: frame(rays=rays, supersample=ss, **photo), repeats),
-                repeats,
-                "O_IMG decentred 15 px",
-            )
-        )
+        key = ("oblique, head at 70 deg (ImageRotation)", ss, "clean", "bilinear lattice lookup")
+        fns[key] = lambda ss=ss: frame(rotated, supersample=ss, **photo)
+        key = ("oblique, tilted axis (exact RayModel)", ss, "clean", "O_IMG decentred 15 px")
+        fns[key] = lambda ss=ss: frame(rays=rays, supersample=ss, **photo)
+    times = interleaved_ms(fns, repeats)
+    rows += [_row(name, ss, ph, *times[name, ss, ph, note], repeats, note) for name, ss, ph, note in fns]
     return rows
 
 
 if __name__ == "__main__":
     from benchmarks.__main__ import _print_table
 
-    _print_table("bench_render", run(int(sys.argv[1]) if len(sys.argv) > 1 else 15))
+    _print_table("bench_render", run(int(sys.argv[1]) if len(sys.argv) > 1 else 31))

@@ -109,6 +109,33 @@ def test_session_folder_must_be_new_and_must_be_a_session(tmp_path):
         Session(tmp_path)
 
 
+def test_replace_session_folder_refuses_without_force_and_keeps_the_folder(tmp_path):
+    from endolab.io.session import replace_session_folder
+
+    old = tmp_path / "s"
+    old.mkdir()
+    (old / "manifest.json").write_text("{}")
+    with pytest.raises(InputError, match="exists; pass --force"):
+        replace_session_folder(old, force=False)
+    assert (old / "manifest.json").exists()  # refused: nothing lost
+    assert replace_session_folder(old, force=True) == old and not old.exists()
+    assert replace_session_folder(tmp_path / "new", force=False) == tmp_path / "new"
+    (tmp_path / "f").write_text("x")
+    with pytest.raises(InputError, match="is a file"):
+        replace_session_folder(tmp_path / "f", force=True)
+    assert (tmp_path / "f").exists()
+
+
+def test_recording_commands_refuse_an_existing_folder(tmp_path):
+    from endolab.experiments import board_motion, oblique, progressive
+
+    (tmp_path / "s").mkdir()
+    for mod in (board_motion, oblique, progressive):
+        with pytest.raises(SystemExit, match="exists; pass --force"):
+            mod.main(["--record", str(tmp_path / "s")])
+    assert (tmp_path / "s").is_dir()
+
+
 def test_video_segments_index_and_crc(tmp_path):
     rec = Recorder(tmp_path, session_id="v", segment_frames=4)
     rec.add_camera("cam0", width=64, height=48)

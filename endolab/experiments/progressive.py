@@ -77,7 +77,7 @@ from scipy.optimize import least_squares
 from .. import se3
 from ..camera import CameraModel, project_points
 from ..errors import ConvergenceError, DegenerateInputError, DetectionError, InputError
-from ..io.session import session_checksum, session_size_bytes
+from ..io.session import replace_session_folder, session_checksum, session_size_bytes
 from ..patterns import Chessboard, SingleDot
 from ..sim.endoscopes import STEREO_002
 from ..sim.motions import Trajectory, cone_motion, hold_and_move, physiological_tremor, tracker_facing
@@ -1467,14 +1467,19 @@ def repeat_table(params: Params, seeds, *, rig: StereoRig | None = None) -> pd.D
 
 
 def main(argv=None) -> int:
-    """``python -m endolab.experiments.progressive --record data/progressive_002 [--seed N]``."""
+    """``python -m endolab.experiments.progressive --record data/progressive_002 [--seed N] [--force]``."""
     ap = argparse.ArgumentParser(
         prog="python -m endolab.experiments.progressive", description=__doc__.split("\n")[0]
     )
-    ap.add_argument("--record", required=True, help="session folder to create (must not exist)")
+    ap.add_argument("--record", required=True, help="session folder to create, e.g. data/progressive_002")
     ap.add_argument("--seed", type=int, default=Params().seed)
+    ap.add_argument("--force", action="store_true", help="replace an existing folder")
     args = ap.parse_args(argv)
-    path = record_session(Params(seed=args.seed), args.record, progress=print)
+    try:
+        path = replace_session_folder(args.record, force=args.force)
+    except InputError as exc:
+        raise SystemExit(str(exc)) from None
+    path = record_session(Params(seed=args.seed), path, progress=print)
     size = session_size_bytes(path)
     print(f"wrote {path} ({size / 1e6:.2f} MB), checksum sha256 {session_checksum(path)}")
     return 0

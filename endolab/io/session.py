@@ -44,6 +44,7 @@ import json
 import os
 import platform
 import secrets
+import shutil
 import time
 import zlib
 from dataclasses import dataclass
@@ -63,6 +64,7 @@ __all__ = [
     "atomic_write_json",
     "session_checksum",
     "session_size_bytes",
+    "replace_session_folder",
 ]
 
 FORMAT, FORMAT_VERSION = "endolab-session", 1
@@ -101,6 +103,35 @@ def session_checksum(path) -> str:
 def session_size_bytes(path) -> int:
     """Total size of the files of a session folder, bytes."""
     return sum(p.stat().st_size for p in _session_files(path))
+
+
+def replace_session_folder(path, *, force: bool) -> Path:
+    """Make room for a new session at ``path``: an existing folder is deleted if ``force``, else refused.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The session folder a recording is about to create.
+    force : bool
+        Delete an existing folder (``--force`` of the recording commands).
+
+    Returns
+    -------
+    pathlib.Path
+
+    Raises
+    ------
+    InputError
+        ``path`` exists and ``force`` is False (nothing is deleted), or it is a file, not a folder.
+    """
+    path = Path(path)
+    if path.exists():
+        if not path.is_dir():
+            raise InputError(f"{path} is a file, not a session folder; choose another path")
+        if not force:
+            raise InputError(f"{path} exists; pass --force to replace it")
+        shutil.rmtree(path)
+    return path
 
 
 def _utc() -> str:

@@ -11,13 +11,12 @@ import dataclasses
 import json
 import sys
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 
 import pandas as pd
 
 from ...camera import CameraModel
 from ...errors import InputError
-from ...io.session import session_checksum
+from ...io.session import replace_session_folder, session_checksum
 from .acquisition import Protocol, simulate_protocol
 from .corners import calibrate_intrinsics, pixel_sigma_from
 from .params import Params, make_tracker
@@ -173,13 +172,10 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=Params().seed)
     ap.add_argument("--force", action="store_true", help="replace an existing folder")
     args = ap.parse_args(argv)
-    path = Path(args.record)
-    if path.exists():
-        if not args.force:
-            raise SystemExit(f"{path} exists; pass --force to replace it")
-        import shutil
-
-        shutil.rmtree(path)
+    try:
+        path = replace_session_folder(args.record, force=args.force)
+    except InputError as exc:
+        raise SystemExit(str(exc)) from None
     info = record_session(path, _recording_params(args.seed), progress=True)
     info["sha256"] = session_checksum(path)
     sys.stdout.write(json.dumps(info) + "\n")

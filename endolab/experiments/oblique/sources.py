@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 
 from ...errors import InputError
-from ...io.session import session_size_bytes
+from ...io.session import replace_session_folder, session_size_bytes
 from ...sim.scene import SimScene
 from ...sim.streams import TrackerStream
 from .calibration import Observation
@@ -401,13 +401,10 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--force", action="store_true", help="replace an existing folder")
     args = ap.parse_args(argv)
-    path = Path(args.record)
-    if path.exists():
-        if not args.force:
-            raise SystemExit(f"{path} exists; pass --force to replace it")
-        import shutil
-
-        shutil.rmtree(path)
+    try:
+        path = replace_session_folder(args.record, force=args.force)
+    except InputError as exc:
+        raise SystemExit(str(exc)) from None
     info = record_session(path, Params(seed=args.seed))
     sys.stdout.write(json.dumps(info) + "\n")
     return 0

@@ -71,138 +71,65 @@ No parameter here was chosen to reproduce a published number; every value is fro
 place) or marked ASSUMPTION.
 """
 
-from .calibration import (
-    FCalib,
-    Feedback,
-    ObliqueCalibration,
-    ObliqueScopeCalibration,
-    Observation,
-    calibrate_from,
-    fcalib,
-    hand_eye_single,
-)
-from .equations import (
-    corrected_camera,
-    eq6_sign,
-    estimate_rotation_centre,
-    guidance,
-    head_to_image_angle,
-    image_rotation,
-    o_img_exact,
-    o_img_exact_candidates,
-    o_img_midpoint,
-    points_in_ems1,
-    rotation_angle_circle,
-    rotation_angle_screw,
-)
-from .experiments import (
-    Trial,
-    comparison_table,
-    em_decomposition,
-    em_orientation_sweep,
-    em_sensitivity,
-    error_budget_summary,
-    exp3_sweep,
-    experiment1,
-    experiment2,
-    experiment3,
-    experiment4,
-    explorer_frames,
-    metal_distance_sweep,
-    overlay_frame,
-    run_trial,
-    timings,
-    trial_detect,
-)
-from .params import ESTIMATORS, PUBLISHED, Params
-from .simulation import (
-    TUBE_GRID_MM,
-    TUBE_WIDTH_MM,
-    T_plate_grid_default,
-    TrialPlan,
-    build_scene,
-    build_world,
-    make_scope,
-    metal_objects,
-    plan_trial,
-    plate_texture,
-    render_view,
-)
-from .sources import (
-    RECORDED_TRIAL,
-    TOOLS,
-    EmulatorSource,
-    LiveSource,
-    SessionSource,
-    SimulatedSource,
-    default_session_path,
-    main,
-    record_session,
-    recording_plan,
-    recording_scene,
-)
-
-__all__ = [
-    "Params",
-    "PUBLISHED",
-    "ESTIMATORS",
-    "Feedback",
-    "FCalib",
-    "ObliqueCalibration",
-    "ObliqueScopeCalibration",
-    "Observation",
-    "SimulatedSource",
-    "SessionSource",
-    "EmulatorSource",
-    "LiveSource",
-    "TOOLS",
-    "RECORDED_TRIAL",
-    "TUBE_GRID_MM",
-    "TUBE_WIDTH_MM",
-    "points_in_ems1",
-    "estimate_rotation_centre",
-    "eq6_sign",
-    "rotation_angle_circle",
-    "rotation_angle_screw",
-    "head_to_image_angle",
-    "image_rotation",
-    "corrected_camera",
-    "o_img_midpoint",
-    "o_img_exact",
-    "o_img_exact_candidates",
-    "fcalib",
-    "hand_eye_single",
-    "guidance",
-    "calibrate_from",
-    "T_plate_grid_default",
-    "make_scope",
-    "metal_objects",
-    "build_world",
-    "TrialPlan",
-    "plan_trial",
-    "build_scene",
-    "plate_texture",
-    "render_view",
-    "recording_scene",
-    "recording_plan",
-    "record_session",
-    "default_session_path",
-    "main",
-    "Trial",
-    "run_trial",
-    "experiment1",
-    "experiment2",
-    "experiment3",
-    "error_budget_summary",
-    "experiment4",
-    "overlay_frame",
-    "explorer_frames",
-    "trial_detect",
-    "exp3_sweep",
-    "em_decomposition",
-    "em_orientation_sweep",
-    "metal_distance_sweep",
-    "em_sensitivity",
-    "timings",
-    "comparison_table",
-]
+from .calibration import FCalib as FCalib
+from .calibration import Feedback as Feedback
+from .calibration import ObliqueCalibration as ObliqueCalibration
+from .calibration import ObliqueScopeCalibration as ObliqueScopeCalibration
+from .calibration import Observation as Observation
+from .calibration import calibrate_from as calibrate_from
+from .calibration import fcalib as fcalib
+from .calibration import hand_eye_single as hand_eye_single
+from .equations import corrected_camera as corrected_camera
+from .equations import eq6_sign as eq6_sign
+from .equations import estimate_rotation_centre as estimate_rotation_centre
+from .equations import guidance as guidance
+from .equations import head_to_image_angle as head_to_image_angle
+from .equations import image_rotation as image_rotation
+from .equations import o_img_exact as o_img_exact
+from .equations import o_img_exact_candidates as o_img_exact_candidates
+from .equations import o_img_midpoint as o_img_midpoint
+from .equations import points_in_ems1 as points_in_ems1
+from .equations import rotation_angle_circle as rotation_angle_circle
+from .equations import rotation_angle_screw as rotation_angle_screw
+from .experiments import Trial as Trial
+from .experiments import comparison_table as comparison_table
+from .experiments import em_decomposition as em_decomposition
+from .experiments import em_orientation_sweep as em_orientation_sweep
+from .experiments import em_sensitivity as em_sensitivity
+from .experiments import error_budget_summary as error_budget_summary
+from .experiments import exp3_sweep as exp3_sweep
+from .experiments import experiment1 as experiment1
+from .experiments import experiment2 as experiment2
+from .experiments import experiment3 as experiment3
+from .experiments import experiment4 as experiment4
+from .experiments import explorer_frames as explorer_frames
+from .experiments import metal_distance_sweep as metal_distance_sweep
+from .experiments import overlay_frame as overlay_frame
+from .experiments import run_trial as run_trial
+from .experiments import timings as timings
+from .experiments import trial_detect as trial_detect
+from .params import ESTIMATORS as ESTIMATORS
+from .params import PUBLISHED as PUBLISHED
+from .params import Params as Params
+from .simulation import TUBE_GRID_MM as TUBE_GRID_MM
+from .simulation import TUBE_WIDTH_MM as TUBE_WIDTH_MM
+from .simulation import T_plate_grid_default as T_plate_grid_default
+from .simulation import TrialPlan as TrialPlan
+from .simulation import build_scene as build_scene
+from .simulation import build_world as build_world
+from .simulation import make_scope as make_scope
+from .simulation import metal_objects as metal_objects
+from .simulation import plan_trial as plan_trial
+from .simulation import plate_texture as plate_texture
+from .simulation import render_view as render_view
+from .sources import RECORDED_TRIAL as RECORDED_TRIAL
+from .sources import TOOLS as TOOLS
+from .sources import EmulatorSource as EmulatorSource
+from .sources import LiveSource as LiveSource
+from .sources import SessionSource as SessionSource
+from .sources import SimulatedSource as SimulatedSource
+from .sources import default_session_path as default_session_path
+from .sources import main as main
+from .sources import record_session as record_session
+from .sources import recording_plan as recording_plan
+from .sources import recording_scene as recording_scene

@@ -30,17 +30,6 @@ from .equations import (
 )
 from .params import ESTIMATORS
 
-__all__ = [
-    "FCalib",
-    "hand_eye_single",
-    "fcalib",
-    "ObliqueCalibration",
-    "calibrate_from",
-    "Feedback",
-    "Observation",
-    "ObliqueScopeCalibration",
-]
-
 
 @dataclass(frozen=True, eq=False)
 class FCalib:

@@ -19,21 +19,6 @@ from ...camera import CameraModel, ImageRotation
 from ...errors import DegenerateInputError, InputError
 from ...solvers.rotation_centre import CircleFit, fit_rotation_circle
 
-__all__ = [
-    "points_in_ems1",
-    "estimate_rotation_centre",
-    "eq6_sign",
-    "rotation_angle_circle",
-    "rotation_angle_screw",
-    "head_to_image_angle",
-    "image_rotation",
-    "corrected_camera",
-    "o_img_midpoint",
-    "o_img_exact",
-    "o_img_exact_candidates",
-    "guidance",
-]
-
 _DEG = math.pi / 180.0
 
 

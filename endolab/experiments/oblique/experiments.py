@@ -27,26 +27,6 @@ from .params import ESTIMATORS, PUBLISHED, Params
 from .simulation import TUBE_GRID_MM, T_plate_grid_default, build_scene, build_world, make_scope, plan_trial
 from .sources import RECORDED_TRIAL, SimulatedSource, recording_plan
 
-__all__ = [
-    "Trial",
-    "run_trial",
-    "experiment1",
-    "experiment2",
-    "experiment3",
-    "error_budget_summary",
-    "experiment4",
-    "overlay_frame",
-    "explorer_frames",
-    "trial_detect",
-    "exp3_sweep",
-    "em_decomposition",
-    "em_orientation_sweep",
-    "metal_distance_sweep",
-    "em_sensitivity",
-    "timings",
-    "comparison_table",
-]
-
 
 @dataclass(frozen=True, eq=False)
 class Trial:

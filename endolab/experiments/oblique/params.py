@@ -12,8 +12,6 @@ from dataclasses import dataclass
 from ...errors import InputError
 from ...patterns import CharucoBoard
 
-__all__ = ["Params", "PUBLISHED", "ESTIMATORS"]
-
 
 @dataclass(frozen=True)
 class Params:

@@ -27,20 +27,6 @@ from ...sim.trackers import AURORA_TABLETOP, METAL_KINDS, EMTracker, MetalObject
 from .equations import guidance
 from .params import Params
 
-__all__ = [
-    "TUBE_GRID_MM",
-    "TUBE_WIDTH_MM",
-    "T_plate_grid_default",
-    "make_scope",
-    "metal_objects",
-    "build_world",
-    "TrialPlan",
-    "plan_trial",
-    "build_scene",
-    "plate_texture",
-    "render_view",
-]
-
 _DEG = math.pi / 180.0
 
 _T0_S = 3.0  # scene time of the first planned poll (s): after the emulator's bring-up

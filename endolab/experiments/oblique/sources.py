@@ -32,19 +32,6 @@ from .simulation import (
     render_view,
 )
 
-__all__ = [
-    "TOOLS",
-    "RECORDED_TRIAL",
-    "SimulatedSource",
-    "EmulatorSource",
-    "SessionSource",
-    "LiveSource",
-    "recording_scene",
-    "recording_plan",
-    "record_session",
-    "default_session_path",
-]
-
 TOOLS = {"ems1": "scope", "ems2": "head", "plate": "gridmarker"}
 """Sensor -> tool name in the scene, the emulator and the recorded session."""
 

@@ -2,10 +2,10 @@
 
 Noise-free renders of the ChArUco endoscope plate through two cameras (``FORWARD_0`` and paper 000's
 1280 x 720 ``OBLIQUE_30`` frame) at six poses (70-100 mm, tilted up to 40 deg, rolled up to 200 deg),
-detected by ``endolab.patterns`` and solved by PnP. Rows, per ``supersample``: corners found, the
-largest per-axis mean error (bias), the rms and 99th percentile of the corner error against the
-projected truth (px), and the worst PnP error against the true pose (issue 3's check: 0.05 mm /
-0.02 deg).
+detected by ``endolab.patterns`` and solved by PnP (:func:`endolab.sim.fidelity.sampling_precision`).
+Rows, per ``supersample``: corners found, the largest per-axis mean error (bias), the rms and 99th
+percentile of the corner error against the projected truth (px), and the worst PnP error against the
+true pose (issue 3's check: 0.05 mm / 0.02 deg).
 
 Run: ``python -m benchmarks render_precision`` (or ``make bench``).
 """
@@ -15,12 +15,11 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from endolab import metrics, se3
-from endolab.camera import project_grid
+from endolab import se3
 from endolab.patterns import CharucoBoard
 from endolab.sim import endoscopes as E
 from endolab.sim import render as R
-from endolab.solvers.pnp import solve_pnp
+from endolab.sim.fidelity import sampling_precision
 
 POSES = [(20, -15, 10, 80), (0, 0, 0, 90), (30, 20, -40, 70), (-25, 10, 100, 100), (10, 35, 200, 85)]
 POSES += [(-35, -20, -150, 75)]  # (rx, ry, rz) deg, distance mm
@@ -33,36 +32,15 @@ def _looking_at(pattern, angles_deg, distance_mm) -> np.ndarray:
     return se3.from_R_t(Rm, -Rm @ centre + np.array([0.0, 0.0, distance_mm]))
 
 
-def _row(plate, cameras, supersample) -> dict:
-    errors, pnp = [], []
-    for cam in cameras:
-        for *angles, distance in POSES:
-            T = _looking_at(plate, angles, distance)
-            det = plate.detect(R.render_pattern(plate, cam, T, supersample=supersample))
-            errors.append(det.image_points - project_grid(det.object_points, T, cam))
-            pose = solve_pnp(det.object_points, det.image_points, cam)
-            pnp.append([metrics.trans_err_mm(pose.T_cam_grid, T), metrics.rot_err_deg(pose.T_cam_grid, T)])
-    e, pnp = np.concatenate(errors), np.asarray(pnp, float)
-    return {
-        "supersample": supersample,
-        "views": len(pnp),
-        "corners": len(e),
-        "bias_px": float(np.abs(e.mean(axis=0)).max()),
-        "rms_px": float(np.sqrt((e**2).sum(axis=1).mean())),
-        "p99_px": float(np.percentile(np.hypot(e[:, 0], e[:, 1]), 99)),
-        "pnp_max_mm": float(pnp[:, 0].max()),
-        "pnp_max_deg": float(pnp[:, 1].max()),
-    }
-
-
 def run() -> list[dict]:
     """One row per sampling mode (module docstring)."""
     plate = CharucoBoard.endoscope_plate()
     cameras = (E.FORWARD_0.camera, R.PRESETS["paper000"].camera)
+    views = [(cam, _looking_at(plate, angles, d)) for cam in cameras for *angles, d in POSES]
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
     try:
-        return [_row(plate, cameras, ss) for ss in (3, 2, "trilinear", "mip")]
+        return sampling_precision(plate, views).to_dict("records")
     finally:
         cv2.setNumThreads(threads)
 

@@ -496,3 +496,42 @@ def test_ray_lookup_matches_undistortion_at_the_rotated_pixels_and_is_nan_behind
         assert seen.mean() > 0.15 and np.isfinite(got[front][seen]).all()
         err = np.abs(got[front][seen] - exact[seen]).max(axis=1) * f  # px
         assert np.percentile(err, 99) < 5e-3 and err.max() < 0.08
+
+
+def test_sampling_precision_every_mode_is_unbiased_and_the_fast_ones_scatter_more():
+    """``endolab.sim.fidelity``: the corners of noise-free renders against their true projections."""
+    from endolab.sim import fidelity
+
+    views = [(E.FORWARD_0.camera, looking_at(PLATE, a, 80.0)) for a in ((20, -15, 10), (-25, 10, 100))]
+    table = fidelity.sampling_precision(PLATE, views, samplings=(3, "mip")).set_index("supersample")
+    assert list(table.index) == ["3", "mip"] and (table["views"] == 2).all()
+    assert (table["bias_px"] < 0.01).all()  # symmetric filters: no shift
+    assert table.loc["mip", "rms_px"] > 1.2 * table.loc["3", "rms_px"]  # measured 1.7x
+    assert table.loc["3", "pnp_max_mm"] < 0.05 and table.loc["3", "pnp_max_deg"] < 0.02
+    with pytest.raises(InputError, match="at least one"):
+        fidelity.sampling_precision(PLATE, [])
+
+
+def test_plot_sampling_precision_shows_each_mode_and_refuses_a_bad_box():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import pandas as pd
+
+    from endolab.plotting.sim import plot_sampling_precision
+
+    img = np.zeros((60, 80), np.uint8)
+    table = pd.DataFrame(
+        {
+            "supersample": ["3", "mip"],
+            "rms_px": [0.06, 0.1],
+            "p99_px": [0.14, 0.28],
+            "bias_px": [0.001, 0.001],
+        }
+    )
+    fig = plot_sampling_precision({3: img, "mip": img}, table, box=(10, 10, 20, 12))
+    assert len(fig.axes) == 3 and fig.axes[1].get_title() == "supersample=mip"
+    with pytest.raises(InputError, match="box"):
+        plot_sampling_precision({3: img}, table, box=(10, 10, 0, 12))
+    with pytest.raises(InputError, match="at least one"):
+        plot_sampling_precision({}, table, box=(10, 10, 20, 12))

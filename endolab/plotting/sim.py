@@ -16,7 +16,13 @@ from ..errors import InputError
 from .images import plot_image
 from .style import OKABE_ITO
 
-__all__ = ["plot_error_map", "plot_error_maps", "plot_lever_arm", "plot_head_angle_images"]
+__all__ = [
+    "plot_error_map",
+    "plot_error_maps",
+    "plot_lever_arm",
+    "plot_head_angle_images",
+    "plot_sampling_precision",
+]
 
 
 def _axes(ax, size=(6.0, 4.5)):
@@ -195,6 +201,62 @@ def plot_head_angle_images(
             ax.plot(*pp[i], "x", color=OKABE_ITO["sky_blue"], ms=9, mew=2, label="principal point C(theta)")
         if i == 0:
             ax.legend(loc="lower right", fontsize=7)
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def plot_sampling_precision(images, precision, *, box, title: str | None = None):
+    """The same detail of one view rendered in each sampling mode, and each mode's corner error.
+
+    Parameters
+    ----------
+    images : dict
+        Sampling mode (``supersample`` value) -> image (H, W) of the same view
+        (:func:`endolab.sim.fidelity.corner_errors`'s ``image``).
+    precision : pandas.DataFrame
+        :func:`endolab.sim.fidelity.sampling_precision`'s table (``supersample``, ``rms_px``, ``p99_px``,
+        ``bias_px``).
+    box : tuple of int
+        ``(u0, v0, width, height)`` px of the detail to show.
+    title : str, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    if not images:
+        raise InputError("images must map at least one sampling mode to an image")
+    u0, v0, bw, bh = (int(v) for v in box)
+    if bw <= 0 or bh <= 0 or u0 < 0 or v0 < 0:
+        raise InputError(
+            f"box must be (u0, v0, width, height) with positive size inside the image; got {box}"
+        )
+    n = len(images)
+    fig, axes = plt.subplots(1, n + 1, figsize=(2.6 * n + 4.0, 3.2), layout="constrained", squeeze=False)
+    for ax, (mode, img) in zip(axes[0], images.items(), strict=False):
+        ax.imshow(
+            np.asarray(img)[v0 : v0 + bh, u0 : u0 + bw],
+            cmap="gray",
+            vmin=0,
+            vmax=255,
+            extent=(u0 - 0.5, u0 + bw - 0.5, v0 + bh - 0.5, v0 - 0.5),
+            interpolation="nearest",
+        )
+        ax.set_title(f"supersample={mode!s}", fontsize=9)
+        ax.set_xlabel("u [px]")
+        ax.grid(False)
+    axes[0][0].set_ylabel("v [px]")
+    ax = axes[0][n]
+    labels = [str(v) for v in precision["supersample"]]
+    x = np.arange(len(labels))
+    ax.bar(x - 0.2, precision["rms_px"], 0.4, label="rms", color=OKABE_ITO["blue"])
+    ax.bar(x + 0.2, precision["p99_px"], 0.4, label="99th percentile", color=OKABE_ITO["orange"])
+    ax.plot(x, precision["bias_px"], "k_", ms=14, mew=2, label="bias (largest axis)")
+    ax.set_xticks(x, labels)
+    ax.set_xlabel("supersample")
+    ax.set_ylabel("corner error [px]")
+    ax.legend(fontsize=7)
     if title:
         fig.suptitle(title)
     return fig

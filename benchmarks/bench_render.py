@@ -23,7 +23,9 @@ Times: CPU time per frame (``time.process_time``, one OpenCV thread, BLAS pinned
 round-robin (``benchmarks._timing.interleaved_ms``) so that a noisy spell of the shared machine slows
 them alike; contention still inflates the median, the minimum is the better estimate of the cost.
 The last rows are wall-clock latency with OpenCV on all cores (``cv2.remap``, ``cv2.resize`` and the
-blur run in parallel; the numpy steps do not). ``ratio_to_target`` is median / 20 ms.
+blur run in parallel; the numpy steps do not). ``ratio_to_target`` is median / 20 ms, ``min_ratio``
+minimum / 20 ms: on this shared VM the median of the same row moves by 20 % between runs, the
+minimum by 5 %.
 
 Run: ``python -m benchmarks.bench_render`` (or ``make bench``).
 """
@@ -69,6 +71,7 @@ def _row(name, supersample, photometry, median_ms, min_ms, repeats, note="") -> 
         "n": repeats,
         "target_ms": TARGET_MS,
         "ratio_to_target": median_ms / TARGET_MS,
+        "min_ratio": min_ms / TARGET_MS,
         "note": note,
     }
 

@@ -56,17 +56,18 @@ interpolated from the lattice at the tile's level (:class:`_TileMaps`).
   (their ``sampling`` parameter). A blurrier ``MIP_TEXELS_PER_PX`` of 1.0 lowers the rms to 0.081 px
   but loses 1.5 % of the corners (far markers no longer decode).
 
-Speeds from ``python -m benchmarks render`` (idle machine, one core, 1280 x 720; median / minimum of
-31 frames), for geometry only, with item 4's photometry (lighting, vignetting, field of view, blur
-0.8 px, noise 2 DN) and with the clean condition's JPEG q90 on top:
+Speeds from ``python -m benchmarks render`` (one core, 1280 x 720, CPU time: the minimum of 31
+frames, the range over four runs on this project's 2-core VM; the medians were 5-25 % higher, with the
+VM's neighbours), for geometry only, with item 4's photometry (lighting, vignetting, field of view,
+blur 0.8 px, noise 2 DN) and with the clean condition's JPEG q90 on top:
 
 =================  ==============  ==============  ==============
 ``supersample``    geometry        item 4          clean
 =================  ==============  ==============  ==============
-``"mip"``          8.9 / 8.0 ms    13.9 / 12.6 ms  18.6 / 16.7 ms
-``"trilinear"``    17.1 / 15.0 ms  20.3 / 18.6 ms  25.9 / 22.7 ms
-``2``              25.0 / 24.2 ms  31.6 / 28.8 ms  33.6 / 32.5 ms
-``3``              49.2 / 47.8 ms  55.1 / 52.5 ms  58.2 / 56.1 ms
+``"mip"``          7.8-8.2 ms      11.5-12.6 ms    15.7-16.7 ms
+``"trilinear"``    14.5-16.0 ms    17.8-18.8 ms    21.9-22.7 ms
+``2``              19.5-21.4 ms    23.7-25.3 ms    27.3-30.1 ms
+``3``              41.1-42.5 ms    42.8-44.9 ms    46.6-51.0 ms
 =================  ==============  ==============  ==============
 
 Corner precision of each mode: ``python -m benchmarks render_precision``. Neither mip mode is the

@@ -126,10 +126,11 @@ Layout
 :mod:`.corners` (projected or rendered and detected corners, the camera calibration), :mod:`.protocol`
 (the motion script, the scenes, the emulator's scene factories), :mod:`.acquisition` (measuring the
 script: ``Acquisition``, ``Protocol``, ``simulate_protocol``), :mod:`.solving` (the solvers, Eq. 10/11,
-the t-test, the trial tables), :mod:`.tables` (times, corners, the mechanism, the real data, the distance
-and pose sweeps, the comparison with the paper), :mod:`.recording` (the recorded session, written and
-read), :mod:`.run` (``run``, ``Results``, the command line). Each imports only those before it;
-everything public is importable from ``endolab.experiments.board_motion``.
+the t-test, the trial tables), :mod:`.sweeps` (Eq. 11 and X's errors against distance and pose count,
+with their Cramer-Rao bounds), :mod:`.tables` (times, corners, the mechanism, the real data, the
+comparison with the paper), :mod:`.recording` (the recorded session, written and read), :mod:`.run`
+(``run``, ``Results``, the command line). Each imports only those before it; everything public is
+importable from ``endolab.experiments.board_motion``.
 """
 
 from ...io.session import session_checksum as session_checksum
@@ -182,15 +183,15 @@ from .solving import solve_method as solve_method
 from .solving import summary_table as summary_table
 from .solving import tracker_pose_noise as tracker_pose_noise
 from .solving import ttest_table as ttest_table
+from .sweeps import distance_table as distance_table
+from .sweeps import poses_table as poses_table
 from .tables import acquisition_time_table as acquisition_time_table
 from .tables import comparison_table as comparison_table
 from .tables import corner_comparison_table as corner_comparison_table
 from .tables import corner_error_table as corner_error_table
 from .tables import corner_timing as corner_timing
-from .tables import distance_table as distance_table
 from .tables import findings_table as findings_table
 from .tables import layout_table as layout_table
 from .tables import movement_table as movement_table
 from .tables import pose_time_table as pose_time_table
-from .tables import poses_table as poses_table
 from .tables import real_data_table as real_data_table

@@ -24,18 +24,6 @@ def time_ms(fn, repeats: int) -> tuple[float, float, object]:
     return float(np.median(times)), float(np.min(times)), out
 
 
-def wall_ms(fn, repeats: int) -> tuple[float, float, object]:
-    """As :func:`time_ms` but wall-clock time (``time.perf_counter``): the latency of one call with
-    every thread it uses; inflated by anything else running on the machine."""
-    out = fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(1e3 * (time.perf_counter() - t0))
-    return float(np.median(times)), float(np.min(times)), out
-
-
 def interleaved_ms(fns: dict, repeats: int, clock=time.process_time) -> dict:
     """``{name: (median_ms, min_ms)}`` of every ``fns[name]()``, timed round-robin: each of the ``repeats``
     rounds calls every function once (after one warm-up round), so a noisy spell of a shared machine

@@ -54,11 +54,13 @@ PHOTOMETRY_NOTES = {
 }
 
 
-def _pose(pattern) -> np.ndarray:
+def _pose(pattern, angles_deg=(20.0, 25.0, 10.0), distance_mm: float = 85.0) -> np.ndarray:
+    """``T_cam_grid``: the camera ``distance_mm`` in front of the pattern's centre, turned by
+    ``angles_deg``."""
     p = pattern.points_grid
     centre = (p.max(axis=0) + p.min(axis=0)) / 2
-    Rm = se3.exp_so3(np.radians([20.0, 25.0, 10.0]))
-    return se3.from_R_t(Rm, -Rm @ centre + np.array([0.0, 0.0, 85.0]))
+    Rm = se3.exp_so3(np.radians(angles_deg))
+    return se3.from_R_t(Rm, -Rm @ centre + np.array([0.0, 0.0, distance_mm]))
 
 
 def _row(name, supersample, photometry, median_ms, min_ms, repeats, note="") -> dict:
@@ -84,7 +86,9 @@ def run(repeats: int = 31) -> list[dict]:
 
 
 def _plate_frame():
-    """``frame(**options) -> image`` of the benchmark's scene, and the clean condition's options."""
+    """``frame(camera=paper 000's, **options) -> image`` of the benchmark's scene, the clean condition's
+    options, and the texture (read-only, as ``render_pattern``'s cached textures: the renderer may keep
+    its transpose and pyramid)."""
     plate = CharucoBoard.endoscope_plate()
     preset = R.PRESETS["paper000"]
     T = _pose(plate)
@@ -93,14 +97,14 @@ def _plate_frame():
     tex.setflags(write=False)
     photo = {**preset.options("clean"), "rng": np.random.default_rng(0)}
 
-    def frame(**kw):
-        return R.render_plane(tex, ppm, preset.camera, T, T_texture_grid=T_tex, **kw)
+    def frame(camera=preset.camera, **kw):
+        return R.render_plane(tex, ppm, camera, T, T_texture_grid=T_tex, **kw)
 
-    return frame, photo
+    return frame, photo, tex
 
 
 def _wall_rows(repeats: int) -> list[dict]:
-    frame, photo = _plate_frame()
+    frame, photo, _ = _plate_frame()
     photometries = {"item 4": {**photo, "jpeg_quality": None}, "clean": photo}
     fns = {
         (ss, name): (lambda ss=ss, kw=kw: frame(supersample=ss, **kw))
@@ -115,19 +119,8 @@ def _wall_rows(repeats: int) -> list[dict]:
 
 
 def _rows(repeats: int) -> list[dict]:
-    plate = CharucoBoard.endoscope_plate()
-    preset = R.PRESETS["paper000"]
-    cam = preset.camera
-    T = _pose(plate)
-    ppm = R.texture_px_per_mm(plate.size_mm, cam, T)
-    tex, T_tex = plate.texture(ppm)
-    tex.setflags(write=False)  # as render_pattern's cached textures: lets the renderer keep a transpose
-    rng = np.random.default_rng(0)
-    photo = {**preset.options("clean"), "rng": rng}
-
-    def frame(camera=cam, **kw):
-        return R.render_plane(tex, ppm, camera, T, T_texture_grid=T_tex, **kw)
-
+    frame, photo, tex = _plate_frame()
+    cam = R.PRESETS["paper000"].camera
     R.clear_ray_cache()
     t0 = time.process_time()
     frame(supersample=3, **photo)

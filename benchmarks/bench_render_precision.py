@@ -13,9 +13,8 @@ Run: ``python -m benchmarks render_precision`` (or ``make bench``).
 from __future__ import annotations
 
 import cv2
-import numpy as np
 
-from endolab import se3
+from benchmarks.bench_render import _pose
 from endolab.patterns import CharucoBoard
 from endolab.sim import endoscopes as E
 from endolab.sim import render as R
@@ -25,18 +24,11 @@ POSES = [(20, -15, 10, 80), (0, 0, 0, 90), (30, 20, -40, 70), (-25, 10, 100, 100
 POSES += [(-35, -20, -150, 75)]  # (rx, ry, rz) deg, distance mm
 
 
-def _looking_at(pattern, angles_deg, distance_mm) -> np.ndarray:
-    p = pattern.points_grid
-    centre = (p.max(axis=0) + p.min(axis=0)) / 2
-    Rm = se3.exp_so3(np.radians(angles_deg))
-    return se3.from_R_t(Rm, -Rm @ centre + np.array([0.0, 0.0, distance_mm]))
-
-
 def run() -> list[dict]:
     """One row per sampling mode (module docstring)."""
     plate = CharucoBoard.endoscope_plate()
     cameras = (E.FORWARD_0.camera, R.PRESETS["paper000"].camera)
-    views = [(cam, _looking_at(plate, angles, d)) for cam in cameras for *angles, d in POSES]
+    views = [(cam, _pose(plate, angles, d)) for cam in cameras for *angles, d in POSES]
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
     try:

@@ -533,5 +533,7 @@ def test_plot_sampling_precision_shows_each_mode_and_refuses_a_bad_box():
     assert len(fig.axes) == 3 and fig.axes[1].get_title() == "supersample=mip"
     with pytest.raises(InputError, match="box"):
         plot_sampling_precision({3: img}, table, box=(10, 10, 0, 12))
+    with pytest.raises(InputError, match="inside the 80 x 60 image"):
+        plot_sampling_precision({3: img}, table, box=(70, 10, 20, 12))
     with pytest.raises(InputError, match="at least one"):
         plot_sampling_precision({}, table, box=(10, 10, 20, 12))

@@ -228,9 +228,10 @@ def plot_sampling_precision(images, precision, *, box, title: str | None = None)
     if not images:
         raise InputError("images must map at least one sampling mode to an image")
     u0, v0, bw, bh = (int(v) for v in box)
-    if bw <= 0 or bh <= 0 or u0 < 0 or v0 < 0:
+    h, w = np.asarray(next(iter(images.values()))).shape[:2]
+    if bw <= 0 or bh <= 0 or u0 < 0 or v0 < 0 or u0 + bw > w or v0 + bh > h:
         raise InputError(
-            f"box must be (u0, v0, width, height) with positive size inside the image; got {box}"
+            f"box must be (u0, v0, width, height) with positive size inside the {w} x {h} image; got {box}"
         )
     n = len(images)
     fig, axes = plt.subplots(1, n + 1, figsize=(2.6 * n + 4.0, 3.2), layout="constrained", squeeze=False)

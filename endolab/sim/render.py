@@ -694,26 +694,22 @@ def _half(img: np.ndarray, background: int) -> np.ndarray:
     return out
 
 
-def _mip_level(tex: np.ndarray, level: int, background: int) -> np.ndarray:
-    """Level ``level`` of the texture's pyramid; built once and kept for read-only textures (the last
-    four), built on demand for writeable ones (they could change between calls)."""
-    if level == 0:
-        return tex
+def _pyramid(tex: np.ndarray, top: int, background: int) -> list:
+    """Mip levels ``0 .. top`` of the texture (at least; do not modify the list): kept for read-only
+    textures (the last four), built afresh for writeable ones (they could change between calls)."""
     if tex.flags.writeable:
-        for _ in range(level):
-            tex = _half(tex, background)
-        return tex
-    for entry in _PYRAMIDS:
-        ref, bg, levels = entry
-        if ref() is tex and bg == background:
-            break
+        levels = [tex]
     else:
-        entry = (weakref.ref(tex), background, [tex])
-        _PYRAMIDS[:] = [entry] + _PYRAMIDS[:3]
-    levels = entry[2]
-    while len(levels) <= level:
+        for entry in _PYRAMIDS:
+            ref, bg, levels = entry
+            if ref() is tex and bg == background:
+                break
+        else:
+            levels = [tex]
+            _PYRAMIDS[:] = [(weakref.ref(tex), background, levels)] + _PYRAMIDS[:3]
+    while len(levels) <= top:
         levels.append(_half(levels[-1], background))
-    return levels[level]
+    return levels
 
 
 _MIP_STRIDE = 4  # the footprint is evaluated at every 4th lattice node (8 px apart at map_step_px 2)
@@ -873,14 +869,9 @@ def _lambda_image(lam: np.ndarray, step: int, w: int, h: int) -> np.ndarray:
 
 
 def _levels(tex, lo: int, hi: int, background: int, transpose: bool) -> dict:
-    """``{level: (image, its transpose or None)}`` for the mip levels ``lo .. hi`` (:func:`_mip_level`;
-    the transpose if ``transpose`` and it can be cached), built once per frame."""
-    if tex.flags.writeable:  # not cached: one chain of halvings
-        chain = [tex]
-        for _ in range(hi):
-            chain.append(_half(chain[-1], background))
-    else:
-        chain = [_mip_level(tex, level, background) if level >= lo else None for level in range(hi + 1)]
+    """``{level: (image, its transpose or None)}`` for the mip levels ``lo .. hi`` (:func:`_pyramid`; the
+    transpose if ``transpose`` and it can be cached), built once per frame."""
+    chain = _pyramid(tex, hi, background)
     return {
         level: (chain[level], _transposed(chain[level]) if transpose else None) for level in range(lo, hi + 1)
     }

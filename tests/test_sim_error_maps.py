@@ -49,3 +49,27 @@ def test_em_distortion_peaks_at_the_metal():
     assert np.nanmax(d) > 10 * np.nanmedian(d)
     pts = volume_outline_mm(em.spec.volume)
     assert pts.shape[1] == 3 and em.spec.volume.contains(pts * 0.999 + [0, 0, -0.5]).mean() > 0.5
+
+
+def test_pooled_pose_noise_is_the_covariance_of_the_worlds_pose_errors():
+    from endolab import se3
+    from endolab.sim.error_maps import pooled_pose_noise
+
+    worlds = [tr.OpticalTracker(tr.POLARIS_SPECTRA, rng=np.random.default_rng(k)) for k in range(3)]
+    T = np.repeat(np.eye(4)[None], 40, axis=0)
+    T[:, :3, 3] = worlds[0].spec.volume.centre_mm() + np.linspace(-100, 100, 40)[:, None]
+    noise = pooled_pose_noise(worlds, tr.GENERIC_SCOPE_TOOL, T)
+    # the same errors measured again by hand: the covariance of (log(R_true^T R), t - t_true)
+    again = [tr.OpticalTracker(tr.POLARIS_SPECTRA, rng=np.random.default_rng(k)) for k in range(3)]
+    e = []
+    for world in again:
+        s = world.measure(tr.GENERIC_SCOPE_TOOL, T)
+        w = se3.log_so3(np.swapaxes(T[:, :3, :3], 1, 2) @ s.T_tracker_tool[:, :3, :3])
+        e.append(np.column_stack([w, s.T_tracker_tool[:, :3, 3] - T[:, :3, 3]]))
+    e = np.concatenate(e)
+    np.testing.assert_allclose(noise.covariance, e.T @ e / len(e), rtol=1e-6, atol=1e-7)
+    assert 0.05 < np.sqrt(np.trace(noise.covariance[3:, 3:])) < 2.0  # mm: the data sheet's scale
+    far = T.copy()
+    far[:, :3, 3] = [0.0, 0.0, 50000.0]  # 50 m away: outside every volume, all MISSING
+    with pytest.raises(InputError, match="no tracker world measured"):
+        pooled_pose_noise(worlds, tr.GENERIC_SCOPE_TOOL, far)

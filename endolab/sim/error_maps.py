@@ -11,6 +11,9 @@ arrays; :mod:`endolab.plotting.sim` draws them. Frames and units as in the track
   from the marker centroid, Monte Carlo through the tracker model (spheres measured, pose refitted)
   beside Fitzpatrick, West and Maurer's (1998) formula :func:`~endolab.sim.trackers.fitzpatrick_tre_rms_mm`.
 * :func:`em_distortion_map`: an EM tracker's metal distortion (and undisturbed error) over a plane.
+* :func:`pooled_pose_noise`: a tool's pose-error covariance over several tracker worlds, the noise
+  model of the Cramer-Rao bounds (:mod:`endolab.solvers.bounds`) that paper 001's sweeps and the
+  design study draw beside their errors.
 """
 
 from __future__ import annotations
@@ -20,8 +23,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import se3
 from .._validate import as_float_array, check_positive, check_rng
 from ..errors import InputError
+from ..solvers import PoseNoise
 from .trackers import EMTracker, OpticalTracker, ToolGeometry, fitzpatrick_tre_rms_mm
 
 __all__ = [
@@ -31,6 +36,7 @@ __all__ = [
     "lever_arm_sweep",
     "em_distortion_map",
     "volume_outline_mm",
+    "pooled_pose_noise",
 ]
 
 
@@ -327,3 +333,40 @@ def volume_outline_mm(volume, *, n_around: int = 32) -> np.ndarray:
         for d, hx, hy in zip(volume.depth_mm, volume.half_x_mm, volume.half_y_mm, strict=True)
     ]
     return np.unique(np.concatenate(pts), axis=0)
+
+
+def pooled_pose_noise(trackers, tool: ToolGeometry, T_tracker_tool) -> PoseNoise:
+    """Covariance of a tool's pose error ``(w rad, rho mm)`` at its true poses, pooled over tracker worlds.
+
+    The systematic field is a bias for one device; over devices ("worlds") it is a random error, and
+    that is how a Cramer-Rao bound treats it: white, one pooled 6 x 6 covariance for these poses
+    (``w = log(R_true^T R_measured)``, ``rho = t_measured - t_true``). Poses a world reports MISSING
+    are left out.
+
+    Parameters
+    ----------
+    trackers : iterable of OpticalTracker or EMTracker
+        The worlds (e.g. one device model with different seeds).
+    tool : ToolGeometry
+    T_tracker_tool : array_like, shape (N, 4, 4)
+        True poses of the tool (mm).
+
+    Returns
+    -------
+    PoseNoise
+        The covariance plus 1e-12 rad^2 / 1e-8 mm^2 on the diagonal (positive definite if every error
+        vanishes).
+    """
+    T_true = as_float_array(T_tracker_tool, "T_tracker_tool", (None, 4, 4))
+    errs = []
+    for tracker in trackers:
+        s = tracker.measure(tool, T_true)
+        ok = s.ok
+        w = se3.log_so3(np.swapaxes(T_true[ok, :3, :3], 1, 2) @ s.T_tracker_tool[ok, :3, :3])
+        errs.append(np.column_stack([w, s.T_tracker_tool[ok, :3, 3] - T_true[ok, :3, 3]]))
+    e = np.concatenate(errs) if errs else np.zeros((0, 6))
+    if len(e) == 0:
+        raise InputError(
+            "no tracker world measured the tool at any of the poses; pass trackers and poses in view"
+        )
+    return PoseNoise(covariance=e.T @ e / len(e) + np.diag([1e-12] * 3 + [1e-8] * 3))

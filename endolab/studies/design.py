@@ -58,9 +58,10 @@ from ..camera import project_points
 from ..errors import EndolabError, InputError
 from ..patterns import Chessboard
 from ..sim.endoscopes import FORWARD_0
+from ..sim.error_maps import pooled_pose_noise
 from ..sim.trackers import GENERIC_SCOPE_TOOL, POLARIS_SPECTRA, OpticalTracker
 from ..solvers.bounds import hand_eye_bound
-from ..solvers.handeye import CornerObservations, PoseNoise, motion_diversity, solve_hand_eye
+from ..solvers.handeye import CornerObservations, motion_diversity, solve_hand_eye
 from .core import Study, grid_union, one_at_a_time, product_grid
 
 __all__ = [
@@ -165,19 +166,6 @@ def _reference_worlds() -> tuple:
     )
 
 
-def _pooled_noise(A_true: np.ndarray, rng: np.random.Generator) -> PoseNoise:
-    """Covariance of the marker-pose error ``(w rad, rho mm)`` at ``A_true`` over the reference worlds."""
-    errs = []
-    for base in _reference_worlds():
-        world = base.with_noise_rng(np.random.default_rng(rng.integers(2**63)))  # this trial's jitter
-        s = world.measure(TOOL, A_true)
-        ok = s.ok
-        w = se3.log_so3(np.swapaxes(A_true[ok, :3, :3], 1, 2) @ s.T_tracker_tool[ok, :3, :3])
-        errs.append(np.column_stack([w, s.T_tracker_tool[ok, :3, 3] - A_true[ok, :3, 3]]))
-    e = np.concatenate(errs)
-    return PoseNoise(covariance=e.T @ e / len(e) + np.diag([1e-12] * 3 + [1e-8] * 3))
-
-
 # ---- the trial -------------------------------------------------------------------------------------
 
 
@@ -218,7 +206,9 @@ def handeye_design_trial(params: dict, seed) -> dict:
     uv_true = [project_points(se3.transform_points(C, BOARD.points_grid), SCOPE.camera) for C in C0]
     uv = [u + rng.normal(0.0, CORNER_SIGMA_PX, u.shape) for u in uv_true]
     corners = CornerObservations(BOARD.points_grid, uv, SCOPE.camera, CORNER_SIGMA_PX)
-    noise = _pooled_noise(A0, rng)
+    # this trial's jitter on each reference world; the bound's noise pooled over them
+    worlds = [base.with_noise_rng(np.random.default_rng(rng.integers(2**63))) for base in _reference_worlds()]
+    noise = pooled_pose_noise(worlds, TOOL, A0)
     X = SCOPE.T_scope_cam
     row = {}
     for kind in SOLVERS:

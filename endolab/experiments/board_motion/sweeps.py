@@ -8,11 +8,10 @@ import dataclasses
 import numpy as np
 import pandas as pd
 
-from ... import se3
 from ...camera import CameraModel
 from ...errors import ConvergenceError, DegenerateInputError, InputError
-from ...sim.trackers import POLARIS_SPECTRA, OpticalTracker, ToolGeometry
-from ...solvers import PoseNoise
+from ...sim.error_maps import pooled_pose_noise
+from ...sim.trackers import POLARIS_SPECTRA, OpticalTracker
 from ...solvers.bounds import axbyc_bound, hand_eye_bound
 from .acquisition import _progress_bar, simulate_acquisition, simulate_protocol
 from .corners import _corner_observations, calibrate_intrinsics, pixel_sigma_from
@@ -33,22 +32,6 @@ from .solving import _rot_deg, _trans_mm, eq10_project, eq11_error_px, solve_met
 # what the paper did not do: error against distance from the tracker, with the Cramer-Rao bound
 
 
-def _pooled_pose_noise(tool: ToolGeometry, T_true: np.ndarray, worlds) -> PoseNoise:
-    """Covariance of ``(w, rho)`` of a tool measured at poses ``T_true`` over several tracker worlds.
-
-    The systematic field is a bias for one device; over devices ("worlds") it is a random error, and
-    that is how the bound treats it (white, one pooled 6 x 6 covariance for these poses).
-    """
-    errs = []
-    for trk in worlds:
-        s = trk.measure(tool, T_true)
-        ok = s.ok
-        w = se3.log_so3(np.swapaxes(T_true[ok, :3, :3], 1, 2) @ s.T_tracker_tool[ok, :3, :3])
-        errs.append(np.column_stack([w, s.T_tracker_tool[ok, :3, 3] - T_true[ok, :3, 3]]))
-    e = np.concatenate(errs)
-    return PoseNoise(covariance=e.T @ e / len(e) + np.diag([1e-12] * 3 + [1e-8] * 3))
-
-
 def distance_table(
     params: Params,
     depths_mm=(1400.0, 1700.0, 2000.0, 2300.0),
@@ -64,7 +47,7 @@ def distance_table(
     unit-independent solvers (so that the comparison is about the data, not the solver); a fresh
     tracker world per trial (``tracker_seed + trial``). The CRLB uses the true poses of the first
     trial, the corner noise through the calibrated camera, and the tracker noise pooled per marker
-    over ``n_worlds`` worlds (:func:`_pooled_pose_noise`).
+    over ``n_worlds`` worlds (:func:`~endolab.sim.error_maps.pooled_pose_noise`).
 
     ``trial_seeds`` (dict of trial index -> seed): those trials draw their tracker world from
     ``[seed, 102]`` and their acquisitions from ``[seed, depth]`` instead of the index (a study's
@@ -95,7 +78,7 @@ def distance_table(
                     full.subset(slice(params.n_poses, None)),
                 )
             if trial == 0:  # the scope marker's pooled noise, shared by AX = XB and AX = YB
-                nA_me = _pooled_pose_noise(lay.scope_tool, acq["endoscope"][0].T_tracker_scope_true, worlds)
+                nA_me = pooled_pose_noise(worlds, lay.scope_tool, acq["endoscope"][0].T_tracker_scope_true)
             for method in METHODS:
                 own = MOTION_OF[method]
                 cal, ev = acq[own]
@@ -123,9 +106,9 @@ def distance_table(
                     corners = _corner_observations(params, cal.uv, camera, max(params.corner_noise_px, 1e-3))
                     nA = nA_me
                     if method == "AX=BYC":
-                        nA = _pooled_pose_noise(lay.scope_tool, cal.T_tracker_scope_true, worlds)
+                        nA = pooled_pose_noise(worlds, lay.scope_tool, cal.T_tracker_scope_true)
                         B_true = cal.T_tracker_gridmarker_true
-                        nB = _pooled_pose_noise(lay.board_tool, B_true, worlds)
+                        nB = pooled_pose_noise(worlds, lay.board_tool, B_true)
                         b = axbyc_bound(
                             cal.T_tracker_scope_true,
                             B_true,
@@ -174,9 +157,10 @@ def poses_table(
     One layout; per trial a fresh tracker world (``tracker_seed``, trial) and one acquisition of
     ``max(n_poses)`` poses per motion, of which the first N are used (nested sets), scored on the
     layout's evaluation sets. The CRLB uses the true poses of trial 0, the tracker noise pooled over
-    ``n_worlds`` worlds (:func:`_pooled_pose_noise`, the systematic field treated as random over
-    devices) and the corner noise ``pixel_sigma_px`` (default ``params.corner_noise_px``) through the
-    camera; an efficient estimator's RMS error over worlds would reach it.
+    ``n_worlds`` worlds (:func:`~endolab.sim.error_maps.pooled_pose_noise`, the systematic field
+    treated as random over devices) and the corner noise ``pixel_sigma_px`` (default
+    ``params.corner_noise_px``) through the camera; an efficient estimator's RMS error over worlds
+    would reach it.
 
     ``trial_seeds`` (dict of trial index -> seed): those trials draw their tracker world from
     ``[seed, 102]`` and their acquisitions from :func:`seeded_trial_protocol` instead of the index (a
@@ -236,8 +220,8 @@ def poses_table(
                     }
                 )
         if trial == 0:
-            nA = {m: _pooled_pose_noise(lay.scope_tool, acq[m].T_tracker_scope_true, worlds) for m in MOTIONS}
-            nB = _pooled_pose_noise(lay.board_tool, acq["board"].T_tracker_gridmarker_true, worlds)
+            nA = {m: pooled_pose_noise(worlds, lay.scope_tool, acq[m].T_tracker_scope_true) for m in MOTIONS}
+            nB = pooled_pose_noise(worlds, lay.board_tool, acq["board"].T_tracker_gridmarker_true)
             for n in ns:
                 for method in METHODS:
                     sub = acq[MOTION_OF[method]].subset(slice(0, n))

@@ -62,7 +62,6 @@ shipped session.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import math
@@ -77,7 +76,7 @@ from scipy.optimize import least_squares
 from .. import se3
 from ..camera import CameraModel, project_points
 from ..errors import ConvergenceError, DegenerateInputError, DetectionError, InputError
-from ..io.session import replace_session_folder, session_checksum, session_size_bytes
+from ..io.session import recording_command_args, session_checksum, session_size_bytes
 from ..patterns import Chessboard, SingleDot
 from ..sim.endoscopes import STEREO_002
 from ..sim.motions import Trajectory, cone_motion, hold_and_move, physiological_tremor, tracker_facing
@@ -1468,18 +1467,14 @@ def repeat_table(params: Params, seeds, *, rig: StereoRig | None = None) -> pd.D
 
 def main(argv=None) -> int:
     """``python -m endolab.experiments.progressive --record data/progressive_002 [--seed N] [--force]``."""
-    ap = argparse.ArgumentParser(
-        prog="python -m endolab.experiments.progressive", description=__doc__.split("\n")[0]
+    path, seed = recording_command_args(
+        "python -m endolab.experiments.progressive",
+        __doc__.split("\n")[0],
+        example="data/progressive_002",
+        default_seed=Params().seed,
+        argv=argv,
     )
-    ap.add_argument("--record", required=True, help="session folder to create, e.g. data/progressive_002")
-    ap.add_argument("--seed", type=int, default=Params().seed)
-    ap.add_argument("--force", action="store_true", help="replace an existing folder")
-    args = ap.parse_args(argv)
-    try:
-        path = replace_session_folder(args.record, force=args.force)
-    except InputError as exc:
-        raise SystemExit(str(exc)) from None
-    path = record_session(Params(seed=args.seed), path, progress=print)
+    path = record_session(Params(seed=seed), path, progress=print)
     size = session_size_bytes(path)
     print(f"wrote {path} ({size / 1e6:.2f} MB), checksum sha256 {session_checksum(path)}")
     return 0

@@ -6,7 +6,6 @@ The whole run (:func:`run`, :class:`Results`) and the command line that records 
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import sys
@@ -16,7 +15,7 @@ import pandas as pd
 
 from ...camera import CameraModel
 from ...errors import InputError
-from ...io.session import replace_session_folder, session_checksum
+from ...io.session import recording_command_args, session_checksum
 from .acquisition import Protocol, simulate_protocol
 from .corners import calibrate_intrinsics, pixel_sigma_from
 from .params import Params, make_tracker
@@ -165,18 +164,14 @@ def params_dict(params: Params) -> dict:
 
 def main(argv=None) -> int:
     """``python -m endolab.experiments.board_motion --record data/board_motion_001 [--seed N] [--force]``."""
-    ap = argparse.ArgumentParser(
-        prog="python -m endolab.experiments.board_motion", description=__doc__.split("\n")[0]
+    path, seed = recording_command_args(
+        "python -m endolab.experiments.board_motion",
+        __doc__.split("\n")[0],
+        example="data/board_motion_001",
+        default_seed=Params().seed,
+        argv=argv,
     )
-    ap.add_argument("--record", required=True, help="session folder to create, e.g. data/board_motion_001")
-    ap.add_argument("--seed", type=int, default=Params().seed)
-    ap.add_argument("--force", action="store_true", help="replace an existing folder")
-    args = ap.parse_args(argv)
-    try:
-        path = replace_session_folder(args.record, force=args.force)
-    except InputError as exc:
-        raise SystemExit(str(exc)) from None
-    info = record_session(path, _recording_params(args.seed), progress=True)
+    info = record_session(path, _recording_params(seed), progress=True)
     info["sha256"] = session_checksum(path)
     sys.stdout.write(json.dumps(info) + "\n")
     return 0

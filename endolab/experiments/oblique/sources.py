@@ -6,7 +6,6 @@ simulation (:class:`SimulatedSource`), the NDI emulator process and the real dri
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -16,7 +15,7 @@ import cv2
 import numpy as np
 
 from ...errors import InputError
-from ...io.session import replace_session_folder, session_size_bytes
+from ...io.session import recording_command_args, session_size_bytes
 from ...sim.scene import SimScene
 from ...sim.streams import TrackerStream
 from .calibration import Observation
@@ -380,18 +379,13 @@ def record_session(path, params: Params | None = None) -> dict:
 
 def main(argv=None) -> int:
     """CLI: ``python -m endolab.experiments.oblique --record DIR [--seed N] [--force]``."""
-    ap = argparse.ArgumentParser(
-        prog="python -m endolab.experiments.oblique",
-        description="Record paper 000's calibration session through the NDI emulator (simulated data).",
+    path, seed = recording_command_args(
+        "python -m endolab.experiments.oblique",
+        "Record paper 000's calibration session through the NDI emulator (simulated data).",
+        example="data/oblique_000",
+        default_seed=0,
+        argv=argv,
     )
-    ap.add_argument("--record", required=True, help="session folder to write, e.g. data/oblique_000")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--force", action="store_true", help="replace an existing folder")
-    args = ap.parse_args(argv)
-    try:
-        path = replace_session_folder(args.record, force=args.force)
-    except InputError as exc:
-        raise SystemExit(str(exc)) from None
-    info = record_session(path, Params(seed=args.seed))
+    info = record_session(path, Params(seed=seed))
     sys.stdout.write(json.dumps(info) + "\n")
     return 0

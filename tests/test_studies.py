@@ -637,27 +637,29 @@ def _summary(values: dict) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+DESIGN_GRID = {  # (poses, spread deg, distance mm, outlier rate) -> ML tip RMS (mm)
+    (10, 20.0, 1500.0, 0.0): 0.50,
+    (10, 40.0, 1500.0, 0.0): 0.30,
+    (20, 20.0, 1500.0, 0.0): 0.25,
+    (20, 40.0, 1500.0, 0.0): 0.18,
+    (15, 30.0, 1500.0, 0.0): 0.28,
+    (15, 30.0, 1000.0, 0.0): 0.22,
+    (15, 30.0, 2200.0, 0.0): 0.61,
+    (15, 30.0, 1500.0, 0.1): 1.20,
+}
+
+
 def test_recommendation_is_computed_from_the_numbers():
     from endolab.studies.design import recommendation
 
-    grid = {
-        (10, 20.0, 1500.0, 0.0): 0.50,
-        (10, 40.0, 1500.0, 0.0): 0.30,
-        (20, 20.0, 1500.0, 0.0): 0.25,
-        (20, 40.0, 1500.0, 0.0): 0.18,
-        (15, 30.0, 1500.0, 0.0): 0.28,
-        (15, 30.0, 1000.0, 0.0): 0.22,
-        (15, 30.0, 2200.0, 0.0): 0.61,
-        (15, 30.0, 1500.0, 0.1): 1.20,
-    }
-    text = recommendation(_summary(grid), 0.2)
+    text = recommendation(_summary(DESIGN_GRID), 0.2)
     assert text.startswith("20 poses spread over 40 deg reach 0.18 mm RMS at the tip")
     assert "from 0.22 mm at 1.0 m to 0.61 mm at 2.2 m" in text
     assert "10 % glitched poses the ML solver's tip error is 1.20 mm and the robust solver's 0.30 mm" in text
-    assert recommendation(_summary(grid), 0.3).startswith("10 poses spread over 40 deg reach 0.30 mm")
-    assert recommendation(_summary(grid), 0.1).startswith("No tested acquisition reaches 0.1 mm")
+    assert recommendation(_summary(DESIGN_GRID), 0.3).startswith("10 poses spread over 40 deg reach 0.30 mm")
+    assert recommendation(_summary(DESIGN_GRID), 0.1).startswith("No tested acquisition reaches 0.1 mm")
     with pytest.raises(InputError, match="target_tip_mm"):
-        recommendation(_summary(grid), -1)
+        recommendation(_summary(DESIGN_GRID), -1)
 
 
 def test_the_default_store_is_studies_here_or_the_environment(monkeypatch, tmp_path):
@@ -684,17 +686,7 @@ def test_design_figure_draws_the_summary():
     from endolab.plotting.studies import plot_design_study
     from endolab.studies.design import design_panels
 
-    grid = {
-        (10, 20.0, 1500.0, 0.0): 0.50,
-        (20, 20.0, 1500.0, 0.0): 0.25,
-        (10, 40.0, 1500.0, 0.0): 0.30,
-        (20, 40.0, 1500.0, 0.0): 0.18,
-        (15, 30.0, 1500.0, 0.0): 0.28,
-        (15, 30.0, 1000.0, 0.0): 0.22,
-        (15, 30.0, 2200.0, 0.0): 0.61,
-        (15, 30.0, 1500.0, 0.1): 1.20,
-    }
-    panels = design_panels(_summary(grid))
+    panels = design_panels(_summary(DESIGN_GRID))
     assert len(panels["poses"]) == 5 and list(panels["distance"].distance_mm) == [1000.0, 1500.0, 2200.0]
     fig = plot_design_study(panels, target=0.2)
     a, _, c, _ = fig.axes

@@ -139,28 +139,11 @@ def plot_design_study(panels: dict, *, target=None, solver="ml", solvers=("close
     plot_poses_spread(
         panels["poses"], solver=solver, target=target, ax=axes[0, 0], title="(a) poses and spread"
     )
-    plot_sweep(
-        panels["spread"],
-        "spread_deg",
-        solvers=solvers,
-        target=target,
-        ax=axes[0, 1],
-        title="(b) rotation spread",
+    sweeps = (
+        ("spread", "spread_deg", axes[0, 1], "(b) rotation spread"),
+        ("distance", "distance_mm", axes[1, 0], "(c) distance from the tracker"),
+        ("outliers", "outlier_rate", axes[1, 1], "(d) glitched poses"),
     )
-    plot_sweep(
-        panels["distance"],
-        "distance_mm",
-        solvers=solvers,
-        target=target,
-        ax=axes[1, 0],
-        title="(c) distance from the tracker",
-    )
-    plot_sweep(
-        panels["outliers"],
-        "outlier_rate",
-        solvers=solvers,
-        target=target,
-        ax=axes[1, 1],
-        title="(d) glitched poses",
-    )
+    for panel, column, ax, title in sweeps:
+        plot_sweep(panels[panel], column, solvers=solvers, target=target, ax=ax, title=title)
     return fig

@@ -12,11 +12,12 @@ import time
 from abc import ABC, abstractmethod
 from pathlib import Path
 
-from ..errors import InputError
+from ..errors import DeviceError, InputError
 from ..io.emulator_process import EmulatorProcess
 from ..io.ndi import NdiTracker, ToolSpec
 from ..io.session import Session
 from ..io.tracking import EndOfStream, TrackerFrame
+from ..sim.ndi_device import PROFILES
 from ._stream import Stream
 
 __all__ = [
@@ -76,11 +77,44 @@ class LiveTrackerSource(TrackerSource):
         self.tracker: NdiTracker | None = None
 
     def start(self) -> None:
+        """Connect, set the tools up and start tracking.
+
+        Raises
+        ------
+        InputError
+            The device tracks no tool (passive tools need their ``.rom`` files), or an option is bad.
+        DeviceError
+            The device cannot be reached or reports an error.
+        """
         self.tracker = NdiTracker(self.url, tools=self.tools, dev=self.dev, **self.options)
-        info = self.tracker.connect()
-        self.tracker.setup_tools()
-        self.tracker.start()
+        try:
+            info = self.tracker.connect()
+            if not self.tracker.setup_tools():
+                raise InputError(self._no_tools(info))
+            self.tracker.start()
+        except BaseException:
+            self.tracker.close()
+            self.tracker = None
+            raise
         self.err_kind = "indicator" if info.family == "aurora" else "rms_mm"
+
+    def _no_tools(self, info) -> str:
+        """Why a device that enabled no port handle has nothing to track, and what to give it."""
+        where = f"{self.dev} at {self.url}"
+        if self.tracker.monitor:
+            return f"{where}: the Master connection has enabled no tool: nothing to read"
+        if info.family == "aurora":
+            return (
+                f"{where}: no tool to track: no sensor is plugged into the system control unit; plug the "
+                "tools in (wired tools need no .rom; --tool NAME names them in port order)"
+            )
+        given = [t.name for t in self.tools]
+        return (
+            f"{where}: no tool to track: the device enabled no port handle"
+            + (f" for {given}" if given else "")
+            + "; optical tools (passive or wireless) need their tool definition files: give "
+            "--tool NAME=FILE.rom for each (ToolSpec(name, rom=...))"
+        )
 
     def poll(self) -> TrackerFrame:
         if self.tracker is None:
@@ -150,6 +184,8 @@ class EmulatedTrackerSource(LiveTrackerSource):
         dev: str = "ndi0",
         **driver_options,
     ):
+        if not isinstance(device, str) or device not in PROFILES:
+            raise InputError(f"device must be one of {sorted(PROFILES)}; got {device!r}")
         transport = transport or ("tcp:0" if device == "vega" else "pty")
         super().__init__("", (), dev=dev, **driver_options)
         self.device, self.transport, self.scenario, self.seed = device, transport, scenario, seed
@@ -165,6 +201,15 @@ class EmulatedTrackerSource(LiveTrackerSource):
             super().start()
         except BaseException:
             self.emulator.close()
+            raise
+
+    def poll(self) -> TrackerFrame:
+        try:
+            return super().poll()
+        except DeviceError as exc:
+            gone = self.emulator.exit_error() if self.emulator is not None else None
+            if gone is not None:  # the device failed because its process did: say why it ended
+                raise gone from exc
             raise
 
     def stop(self) -> None:
@@ -272,7 +317,7 @@ class ReplayTrackerSource(TrackerSource):
             "kind": "tracker",
             "source": "replay",
             "session": str(self.session.path),
-            "dev": self.dev,
+            "replayed_dev": self.dev,
             "err_kind": self.err_kind,
         }
 

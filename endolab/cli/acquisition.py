@@ -1,10 +1,35 @@
-"""``endolab devices | record | replay | emulate``: trackers, sessions and the NDI emulator."""
+"""``endolab devices | record | replay | verify | emulate``: trackers, sessions and the NDI emulator."""
 
 from __future__ import annotations
 
+import argparse
 import sys
 
-__all__ = ["add_acquisition_commands"]
+from ..errors import InputError
+
+__all__ = ["add_acquisition_commands", "positive_float", "positive_int"]
+
+
+def positive_float(text: str) -> float:
+    """An argparse type: a finite number > 0 (seconds, a rate, a factor)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number > 0; got {text!r}") from None
+    if not (value > 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a number > 0; got {text!r}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """An argparse type: a whole number >= 1 (a count)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 1; got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 1; got {text!r}")
+    return value
 
 
 def _devices(args) -> int:
@@ -46,7 +71,7 @@ def _tracker_source(args):
     if args.emulate:
         return EmulatedTrackerSource(args.emulate, scenario=args.scenario)
     if not args.url:
-        raise SystemExit("record needs --url URL (a serial port or socket://host:8765) or --emulate DEVICE")
+        raise InputError("record needs --url URL (a serial port or socket://host:8765) or --emulate DEVICE")
     tools = []
     for spec in args.tool or []:
         name, _, rom = spec.partition("=")
@@ -123,9 +148,12 @@ def _replay(args) -> int:
 
     from ..acquire import ReplayTrackerSource, export_session_seq_mha
     from ..io.seqfile import write_ndi_csv
+    from ..io.session import Session
 
+    session = Session(args.session, damaged="readable" if args.readable else "refuse")
+    sys.stdout.write(f"session {session.path}: {session.ending}\n")  # how it ended comes first
     src = ReplayTrackerSource(
-        args.session, args.dev, mode="realtime" if args.realtime else "asfast", speed=args.speed
+        session, args.dev, mode="realtime" if args.realtime else "asfast", speed=args.speed
     )
     frames = []
     try:
@@ -142,6 +170,8 @@ def _replay(args) -> int:
         states = [f.state[f.index(tool)] for f in frames if tool in f.tools]
         ok = np.mean([s == "OK" for s in states]) if states else 0.0
         sys.stdout.write(f"{tool:<12} {len(states):>7} samples  {100 * ok:5.1f} % OK\n")
+    for problem in session.problems:  # only with --readable: damage refuses the session otherwise
+        sys.stdout.write(f"damaged: {problem}\n")
     if args.wire:
         _wire_summary(src.session.path, args.dev)
     if args.export_mha:
@@ -153,6 +183,29 @@ def _replay(args) -> int:
     return 0
 
 
+def _verify(args) -> int:
+    from ..io.session import Session
+    from .failures import EXIT
+
+    session = Session(args.session, damaged="readable")
+    sys.stdout.write(f"session {session.path}: {session.ending}\n")
+    problems = session.verify()
+    for note in session.notes:
+        sys.stdout.write(f"note: {note}\n")
+    for problem in problems:
+        sys.stdout.write(f"damaged: {problem}\n")
+    if problems:
+        sys.stdout.write(f"{len(problems)} problems: the session is damaged\n")
+        return EXIT["data"]
+    checked = (
+        "checked against the manifest's sizes, sha256 hashes and counts"
+        if session.finalised
+        else ("not closed, so without sizes or hashes to check against")
+    )
+    sys.stdout.write(f"whole: every line and video frame reads; files {checked}\n")
+    return 0
+
+
 def _emulate(args) -> int:
     from ..io.emulator import run
     from .emulate import options_from
@@ -161,13 +214,13 @@ def _emulate(args) -> int:
 
 
 def add_acquisition_commands(sub) -> None:
-    """Add ``devices``, ``record``, ``replay`` and ``emulate`` to the sub-command parsers ``sub``."""
+    """Add ``devices``, ``record``, ``replay``, ``verify`` and ``emulate`` to the sub-command parsers."""
     dev = sub.add_parser("devices", help="list serial ports and probe them for NDI trackers")
     dev.add_argument(
         "--probe", action="append", metavar="URL", help="also probe this URL (pty, socket://host:port)"
     )
     dev.add_argument("--no-probe", action="store_true", help="list ports without probing them")
-    dev.add_argument("--timeout", type=float, default=0.3, help="probe timeout per port (s)")
+    dev.add_argument("--timeout", type=positive_float, default=0.3, help="probe timeout per port (s)")
     dev.set_defaults(func=_devices)
 
     rec = sub.add_parser("record", help="record a tracker (and a camera) into a crash-safe session folder")
@@ -183,9 +236,9 @@ def add_acquisition_commands(sub) -> None:
     rec.add_argument("--scenario", help="emulator scenario file")
     rec.add_argument("--video", help="camera: device index, file or URL")
     rec.add_argument("--simulate-video", action="store_true", help="record the simulated camera")
-    rec.add_argument("--fps", type=float, default=30.0, help="simulated camera frame rate")
-    rec.add_argument("--duration", type=float, help="seconds to record (default: until Ctrl-C)")
-    rec.add_argument("--polls", type=int, help="tracker polls to record")
+    rec.add_argument("--fps", type=positive_float, default=30.0, help="simulated camera frame rate")
+    rec.add_argument("--duration", type=positive_float, help="seconds to record (default: until Ctrl-C)")
+    rec.add_argument("--polls", type=positive_int, help="tracker polls to record")
     rec.add_argument(
         "--wire",
         action="store_true",
@@ -201,7 +254,7 @@ def add_acquisition_commands(sub) -> None:
     rep.add_argument("session", help="session folder")
     rep.add_argument("--dev", default="ndi0")
     rep.add_argument("--realtime", action="store_true", help="pace frames as recorded")
-    rep.add_argument("--speed", type=float, default=1.0, help="real-time speed factor")
+    rep.add_argument("--speed", type=positive_float, default=1.0, help="real-time speed factor")
     rep.add_argument("--export-mha", help="write a PLUS .seq.mha")
     rep.add_argument("--cam", help="camera to resample tracking to in the .seq.mha")
     rep.add_argument("--export-csv", help="write NDI-style CSV")
@@ -211,8 +264,21 @@ def add_acquisition_commands(sub) -> None:
         help="summarise the session's wire transcript (recorded with 'record --wire'): bytes each way, "
         "commands by name, replies by kind (binary, OKAY, ERRORxx, WARNINGxx), damaged replies",
     )
+    rep.add_argument(
+        "--readable",
+        action="store_true",
+        help="replay what is intact of a damaged session (listing the damage) instead of refusing it",
+    )
     rep.add_argument("--quiet", action="store_true")
     rep.set_defaults(func=_replay)
+
+    ver = sub.add_parser(
+        "verify",
+        help="check a session: files against the manifest's sizes and sha256 hashes, every line and frame; "
+        "one line per problem, exit status 5 if damaged",
+    )
+    ver.add_argument("session", help="session folder")
+    ver.set_defaults(func=_verify)
 
     from .emulate import add_emulator_arguments
 

@@ -10,24 +10,9 @@ from __future__ import annotations
 import functools
 import sys
 
-from ..errors import EndolabError
 from ..experiments.catalogue import STUDIES
 
 __all__ = ["add_study_commands"]
-
-
-def _guarded(handler):
-    """Report endolab's own errors as one line on stderr (exit status 2) instead of a traceback."""
-
-    @functools.wraps(handler)
-    def run(args) -> int:
-        try:
-            return handler(args)
-        except EndolabError as exc:
-            sys.stderr.write(f"endolab study {args.study_action}: error: {exc}\n")
-            return 2
-
-    return run
 
 
 def _help(parser, _args) -> int:
@@ -53,12 +38,18 @@ def _run(args) -> int:
         progress=not args.quiet,
         retry_errors=args.retry_errors,
     )
-    if r.n_run == 0:
+    for line in r.quarantined:
+        sys.stdout.write(f"{study.name}: quarantined part {line}\n")
+    if r.n_run == 0 and not r.n_elsewhere:
         sys.stdout.write(f"{study.name}: all {r.n_trials} trials already in {r.path}; nothing to run\n")
     else:
         sys.stdout.write(
             f"{study.name}: ran {r.n_run} trials ({r.n_failed} failed, {r.n_skipped} already stored) in "
             f"{r.wall_s:.1f} s on {r.scheduler}; results in {r.path}\n"
+        )
+    if r.n_elsewhere:
+        sys.stdout.write(
+            f"{study.name}: {r.n_elsewhere} trials were being run by another run on this store\n"
         )
     return 0
 
@@ -67,9 +58,12 @@ def _status(args) -> int:
     from ..studies import study_status
 
     s = study_status(_study(args), args.store)
+    state = "" if s["exists"] else " (not started)"
+    if s["manifest_missing"]:
+        state = " (manifest.json is missing: 'study run' writes it again; parts checked against the study)"
     lines = [
         ("study", f"{s['name']} ({s['study_id']})"),
-        ("store", s["path"] + ("" if s["exists"] else " (not started)")),
+        ("store", s["path"] + state),
         ("trials", f"{s['n_done']} of {s['n_trials']} done, {s['n_failed']} failed, {s['n_left']} left"),
         ("parts", str(s["n_parts"])),
         ("trial time", f"{s['trial_time_s']:.1f} s (sum of the trials' own run times)"),
@@ -78,6 +72,7 @@ def _status(args) -> int:
     ]
     if s["first_error"]:
         lines.append(("first error", s["first_error"]))
+    lines += [("quarantined", f"{name}: {why}") for name, why in s["quarantined"]]
     width = max(len(k) for k, _ in lines)
     sys.stdout.write("".join(f"{k:<{width}}  {v}\n" for k, v in lines))
     return 0
@@ -139,17 +134,17 @@ def add_study_commands(sub) -> None:
     run.add_argument("--chunk-size", type=int, help="trials per task (default: adaptive)")
     run.add_argument("--retry-errors", action="store_true", help="run the failed trials again")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
-    run.set_defaults(func=_guarded(_run))
+    run.set_defaults(func=_run)
 
     st = actions.add_parser("status", help="how many trials are done, failed and left")
     _common(st)
-    st.set_defaults(func=_guarded(_status))
+    st.set_defaults(func=_status)
 
     rep = actions.add_parser("report", help="mean, sd and count of every result per grid point")
     _common(rep)
     rep.add_argument("--columns", nargs="+", metavar="COL", help="result columns to summarise (default: all)")
     rep.add_argument("--csv", metavar="FILE", help="also write the table as CSV")
-    rep.set_defaults(func=_guarded(_report))
+    rep.set_defaults(func=_report)
 
     ls = actions.add_parser("list", help="the registered studies")
-    ls.set_defaults(func=_guarded(_list))
+    ls.set_defaults(func=_list)

@@ -8,9 +8,15 @@ reset delay takes 0.12 s of real time at ``scale=100`` -- timing faults test in 
 
 from __future__ import annotations
 
+import math
 import time
 
-__all__ = ["RealClock", "VirtualClock"]
+from ...errors import InputError
+
+__all__ = ["RealClock", "VirtualClock", "MAX_TIME_S"]
+
+#: Latest virtual time (s, about 30 000 years): frame indices stay exact integers far below it.
+MAX_TIME_S = 1e12
 
 
 class RealClock:
@@ -61,16 +67,19 @@ class VirtualClock:
     virtual = True
 
     def __init__(self, scale: float = 1.0, *, step_on_poll: bool = False, start_s: float = 0.0):
-        if not scale > 0:
-            raise ValueError(f"scale must be > 0; got {scale!r}")
+        if not 0 < scale < math.inf:
+            raise InputError(f"scale must be a finite number > 0; got {scale!r}")
         self.scale, self.step_on_poll, self._t = float(scale), bool(step_on_poll), float(start_s)
 
     def now(self) -> float:
         return self._t
 
     def advance(self, dt_s: float) -> None:
-        if dt_s < 0:
-            raise ValueError(f"a clock cannot go backwards; got dt_s={dt_s!r}")
+        if not 0 <= dt_s <= MAX_TIME_S - self._t:
+            raise InputError(
+                f"dt_s must be a number of seconds >= 0 (a clock cannot go backwards) that keeps the "
+                f"clock within {MAX_TIME_S:g} s; got {dt_s!r}"
+            )
         self._t += dt_s
 
     def advance_to(self, t_s: float) -> None:

@@ -103,7 +103,8 @@ Layout
 images), :mod:`.sources` (observations: simulated, emulated, recorded, live; the dataset recorder),
 :mod:`.equations` (Eq. 1-6, guidance), :mod:`.calibration` (fCalib, the result, the stateful driver,
 one trial), :mod:`.readings` (Experiment 3's two readings and their budgets), :mod:`.tables` (the
-paper's tables, Fig. 6 and the fidelity items), :mod:`.sweeps` (the analyses beyond the paper),
+paper's tables and Fig. 6), :mod:`.findings` (the fidelity items, the closing note), :mod:`.sweeps`
+(the analyses beyond the paper),
 :mod:`.study` (the Monte-Carlo study), :mod:`.run` (:func:`run`). Everything public is importable
 from ``endolab.experiments.oblique``.
 
@@ -132,6 +133,8 @@ from .equations import o_img_midpoint as o_img_midpoint
 from .equations import points_in_ems1 as points_in_ems1
 from .equations import rotation_angle_circle as rotation_angle_circle
 from .equations import rotation_angle_screw as rotation_angle_screw
+from .findings import closing_note as closing_note
+from .findings import fidelity_items as fidelity_items
 from .params import ESTIMATORS as ESTIMATORS
 from .params import EXP3_PROTOCOLS as EXP3_PROTOCOLS
 from .params import PUBLISHED as PUBLISHED
@@ -185,13 +188,11 @@ from .sweeps import reference_angle_table as reference_angle_table
 from .sweeps import retrack as retrack
 from .sweeps import step1_circles as step1_circles
 from .sweeps import table1_sd_sweep as table1_sd_sweep
-from .tables import closing_note as closing_note
 from .tables import comparison_table as comparison_table
 from .tables import experiment1 as experiment1
 from .tables import experiment2 as experiment2
 from .tables import experiment4 as experiment4
 from .tables import explorer_frames as explorer_frames
-from .tables import fidelity_items as fidelity_items
 from .tables import fig6_table as fig6_table
 from .tables import overlay_frame as overlay_frame
 from .tables import timings as timings

@@ -259,11 +259,14 @@ def test_sigkill_loses_at_most_the_frames_after_the_last_flush(tmp_path):
     flushed = 0
     while flushed < 400:
         flushed = int(proc.stdout.readline())
+    live = Session(tmp_path / "k", damaged="readable").ending
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     proc.stdout.close()
+    assert live.startswith("still recording: a live recorder is writing this session")
     s = Session(tmp_path / "k")
     assert not s.closed and s.manifest["status"] == "recording"
+    assert s.ending.startswith("unfinished: the recorder was killed at about t=")
     frames = s.tracker_frames()
     assert len(frames) >= flushed
     assert [f.seq for f in frames] == list(range(len(frames)))
@@ -811,7 +814,22 @@ def test_a_failed_start_leaves_no_session_folder(tmp_path):
     """D4: a failed start left a closed, valid-looking, empty session folder."""
     with pytest.raises(DeviceError, match="connection refused"):
         record_session(tmp_path / "out", _Frames(fail_start=True), n_polls=3, session_id="x")
-    assert not (tmp_path / "out" / "x").exists()
+    assert not (tmp_path / "out").exists()  # nor the --out folder it made
+    (tmp_path / "kept").mkdir()
+    with pytest.raises(DeviceError, match="connection refused"):
+        record_session(tmp_path / "kept", _Frames(fail_start=True), n_polls=3, session_id="x")
+    assert (tmp_path / "kept").is_dir() and not any((tmp_path / "kept").iterdir())  # one it found stays
+
+
+def test_a_session_being_recorded_says_so_until_its_recorder_closes_it(tmp_path):
+    """The D3 reproduction killed the timeout wrapper, not the recorder: a live session read as killed."""
+    rec = Recorder(tmp_path, session_id="live")
+    rec.add_tracker("ndi0", profile="aurora")
+    rec.write_frame(make_frame(0))
+    rec.flush()
+    assert Session(rec.path).ending.startswith("still recording: a live recorder is writing this session")
+    rec.close()
+    assert Session(rec.path).ending == "finished"
 
 
 def test_a_manifest_without_hashes_is_read_and_says_it_cannot_be_checked(tmp_path, capsys):

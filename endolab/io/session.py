@@ -58,6 +58,11 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataError, InputError
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - Windows: no flock; a live recording then reads as unfinished
+    fcntl = None
 from . import session_check as check
 from .tracking import TrackerFrame
 
@@ -280,8 +285,11 @@ class Recorder:
         self.path = Path(root) / session_id
         if self.path.exists():
             raise InputError(f"session folder {self.path} exists; choose another session_id or root")
+        root = Path(root)
+        self._made = [d for d in (root, *root.parents) if not d.exists()]  # removed again by discard()
         for sub in ("tracker/roms", "video/stills", "sync"):
             (self.path / sub).mkdir(parents=True)
+        self._lock = _hold_writer_lock(self.path)
         self.flush_interval_s, self.flush_records = float(flush_interval_s), int(flush_records)
         self.segment_frames, self.jpeg_quality = int(segment_frames), int(jpeg_quality)
         self._files: dict[str, _AppendFile] = {}
@@ -471,6 +479,9 @@ class Recorder:
             v.flush()
         self._last_flush = time.monotonic()
 
+    def __del__(self):
+        _release(getattr(self, "_lock", None))  # a recorder nobody can reach writes no more
+
     def discard(self) -> None:
         """Close every file and delete the session folder: for a recording that never started.
 
@@ -482,7 +493,14 @@ class Recorder:
             v.close()
         self._files, self._video = {}, {}
         self.closed = True
+        _release(self._lock)
+        self._lock = None
         shutil.rmtree(self.path, ignore_errors=True)
+        for d in self._made:  # the --out folders this recorder made, deepest first, if still empty
+            try:
+                d.rmdir()
+            except OSError:
+                break
 
     def close(self, *, ended: str = "finished", stopped_by: str | None = None) -> None:
         """Flush, finalise the manifest (``"closed"``, counts, sizes, hashes) and create ``CLOSED``.
@@ -523,6 +541,40 @@ class Recorder:
         (self.path / "CLOSED").touch()
         _fsync_dir(self.path)
         self.closed = True
+        _release(self._lock)
+        self._lock = None
+
+
+def _hold_writer_lock(folder: Path):
+    """Hold an exclusive ``flock`` on the session folder while it is recorded (None without flock).
+
+    The kernel releases it when the recorder's process ends, however it ends: a reader that can take
+    the lock knows that a session left ``recording`` has no writer any more (:func:`recording_now`).
+    """
+    if fcntl is None:  # pragma: no cover - Windows
+        return None
+    fd = os.open(folder, os.O_RDONLY)
+    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # a new folder: nobody else holds it
+    return fd
+
+
+def _release(fd) -> None:
+    if fd is not None:
+        os.close(fd)  # closing the descriptor releases its flock
+
+
+def recording_now(folder: Path) -> bool:
+    """True when a live recorder holds the session folder's writer lock (False without flock)."""
+    if fcntl is None:  # pragma: no cover - Windows
+        return False
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)
+    return False
 
 
 def ending_of(exc: BaseException) -> str:
@@ -644,7 +696,7 @@ class Session:
         self.notes: list[str] = []
         self._damaged_files: set[str] = set()
         self._video_cache: dict[str, list[VideoIndexEntry]] = {}
-        self.ending = check.describe_ending(self.path, manifest, self.closed)
+        self.ending = check.describe_ending(self.path, manifest, self.closed, live=recording_now(self.path))
         if self.finalised:
             problems, self.notes = check.integrity_problems(self.path, manifest, hashes=False)
             self._damage(problems)

@@ -514,11 +514,12 @@ def _times(root: Path) -> tuple[int | None, int | None, tuple | None]:
     return first, last, pair
 
 
-def describe_ending(root: Path, manifest: dict, closed: bool) -> str:
+def describe_ending(root: Path, manifest: dict, closed: bool, *, live: bool = False) -> str:
     """How the recording ended, in words (the first thing a replay says).
 
     ``finished``, ``stopped by user`` or ``error: <message>`` from the manifest; for a session left
-    ``recording``: ``unfinished: the recorder was killed at about t=<s> s ...``, from its last record.
+    ``recording``: ``still recording: ...`` while a live recorder holds its writer lock (``live``),
+    otherwise ``unfinished: the recorder was killed at about t=<s> s ...``, from its last record.
     """
     if manifest.get("status") == "closed":
         ended = manifest.get("ended")
@@ -526,6 +527,12 @@ def describe_ending(root: Path, manifest: dict, closed: bool) -> str:
             return ended
         return "closed; how it ended is unknown (its manifest predates the record of how a recording ended)"
     first, last, pair = _times(root)
+    if live:
+        got = f"t={(last - first) * 1e-9:.1f} s" if last is not None and first is not None else "no record"
+        return (
+            f"still recording: a live recorder is writing this session (read so far: up to {got}); "
+            "what is read now is a part of it"
+        )
     if last is None:
         return "unfinished: the recorder was killed before its first record (nothing was recorded)"
     t = (last - first) * 1e-9 if first is not None else 0.0

@@ -133,3 +133,19 @@ def test_a_replayed_session_can_be_recorded_again(tmp_path):
     first = record_session(tmp_path / "a", EmulatedTrackerSource("vega"), n_polls=20)
     again = record_session(tmp_path / "b", ReplayTrackerSource(first.path), n_polls=20)
     assert again.n_polls == 20 and Session(again.path).manifest["devices"]["ndi0"]["source"] == "replay"
+
+
+def test_record_refuses_a_rom_that_is_not_one_and_tool_with_the_emulator(tmp_path, capsys):
+    """D4: a text file given as .rom, and --tool beside --emulate (silently ignored before)."""
+    text = tmp_path / "tool.rom"
+    text.write_text("not a tool definition\n")
+    out = tmp_path / "out"
+    args = ["record", "--url", "socket://127.0.0.1:9", "--out", str(out), "--duration", "1"]
+    assert main([*args, "--tool", f"scope={text}"]) == 3
+    assert "is not an NDI tool definition file (22 bytes beginning b'not'" in capsys.readouterr().err
+    assert main([*args, "--tool", f"scope={tmp_path / 'none.rom'}"]) == 3
+    assert "cannot read its tool definition file" in capsys.readouterr().err
+    emulated = ["record", "--emulate", "vega", "--out", str(out), "--duration", "1", "--tool", "a=x.rom"]
+    assert main(emulated) == 3
+    assert "--tool loads tool definitions onto a tracker given by --url" in capsys.readouterr().err
+    assert not out.exists()

@@ -69,6 +69,11 @@ def _tracker_source(args):
     from ..io.ndi import ToolSpec
 
     if args.emulate:
+        if args.tool:
+            raise InputError(
+                "--tool loads tool definitions onto a tracker given by --url; the emulator's tools come "
+                "from its device profile and --scenario: drop --tool or use --url"
+            )
         return EmulatedTrackerSource(args.emulate, scenario=args.scenario)
     if not args.url:
         raise InputError("record needs --url URL (a serial port or socket://host:8765) or --emulate DEVICE")
@@ -76,6 +81,7 @@ def _tracker_source(args):
     for spec in args.tool or []:
         name, _, rom = spec.partition("=")
         tools.append(ToolSpec(name, rom=rom or None))
+        tools[-1].rom_bytes()  # a missing or foreign .rom is refused before anything connects
     return LiveTrackerSource(args.url, tools, baud=args.baud)
 
 

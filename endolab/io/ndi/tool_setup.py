@@ -17,7 +17,10 @@ from pathlib import Path
 from ...errors import DeviceError, InputError
 from .protocol import FramingError, LinkLost, UnexpectedReset, parse_hex
 
-__all__ = ["ToolSetupMixin", "ToolSpec", "rom_part_number"]
+__all__ = ["ROM_BYTES", "ToolSetupMixin", "ToolSpec", "rom_part_number"]
+
+#: The size of an NDI tool definition (``.rom``) file (spec A.7).
+ROM_BYTES = 752
 
 
 @dataclass(frozen=True)
@@ -41,9 +44,31 @@ class ToolSpec:
     priority: str = "D"
 
     def rom_bytes(self) -> bytes | None:
+        """The tool definition's bytes (None for a wired tool).
+
+        Raises
+        ------
+        InputError
+            ``rom`` names a file that cannot be read, or one that is not an NDI tool definition file
+            (752 bytes beginning ``NDI``, spec A.7).
+        """
         if self.rom is None or isinstance(self.rom, bytes):
             return self.rom
-        return Path(self.rom).read_bytes()
+        path = Path(self.rom)
+        try:
+            rom = path.read_bytes()
+        except OSError as exc:
+            raise InputError(
+                f"tool {self.name!r}: cannot read its tool definition file {str(path)!r} ({exc.strerror}); "
+                "give the path of the tool's .rom file"
+            ) from None
+        if len(rom) != ROM_BYTES or rom[:3] != b"NDI":
+            raise InputError(
+                f"tool {self.name!r}: {str(path)!r} is not an NDI tool definition file ({len(rom)} bytes "
+                f"beginning {rom[:3]!r}; a .rom file is {ROM_BYTES} bytes beginning b'NDI'); give the "
+                "tool's .rom file from its vendor"
+            )
+        return rom
 
 
 def rom_part_number(rom: bytes | None) -> str | None:

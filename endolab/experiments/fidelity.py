@@ -28,7 +28,7 @@ The verdict is then, in this order:
    paper's (the difference is explained by that cause, shown rather than argued);
 5. ``"differs"`` -- neither; the notebook's prose must say what is known.
 
-:data:`AGREEMENT_FACTOR` is 1.5: a factor that separates "the same effect at the same scale" from "a
+:data:`AGREEMENT_FACTOR` is a factor that separates "the same effect at the same scale" from "a
 different regime", chosen before any number was compared and the same for every paper.
 """
 

@@ -18,9 +18,10 @@ from endolab.solvers import calibrate_camera
 
 SETS = ("opencv_right_640x480", "bard_webcam_640x480", "opencv_charuco_tutorial")
 PHOTOS = {name: load_pattern_photos(name) for name in SETS}
-# Least recall per view where it is below 1: the webcam's most foreshortened views (squares of 11 px
-# across, JPEG), whose missed corners fail the X-junction test at the edges' samples
-LEAST_RECALL = {"calib.images.2.png": 0.99, "calib.images.10.png": 0.95, "chocclusion_original.jpg": 0.9}
+# Least recall per view where it is below 1: the occluded ChArUco view, whose one corner beside the
+# occluder has too few neighbours to be cross-checked. Every chessboard view: every corner (the webcam's
+# views 2 and 10 lost 1 and 5 before the edge samples looked half a pixel across the edge).
+LEAST_RECALL = {"chocclusion_original.jpg": 0.9}
 VIEWS = [(name, view) for name in SETS for view in PHOTOS[name].names]
 
 

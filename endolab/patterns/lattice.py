@@ -29,6 +29,7 @@ _CELL_UV = np.array([(u, v) for v in (0.3, 0.5, 0.7) for u in (0.3, 0.5, 0.7)])
 X_SCORE_MIN = 0.4  # every quadrant sample at least 0.4 x half the contrast on its side of the mid level
 _CELL_RANGE_MAX = 0.4  # largest grey range inside a cell, as a fraction of the local contrast
 TOLERANT_EDGE_DEV = 0.8  # tolerant test: largest edge-sample deviation from their median, / half contrast
+EDGE_SLACK_PX = 0.5  # edge samples: also tried this far either side across the edge, px
 OPEN_SIDE_REACH = 0.2  # farthest quadrant sample on a side without lattice neighbour, squares
 _OPEN_EDGE_OFFSETS = np.array([0.1, 0.15])  # the edge samples on such a side, squares
 
@@ -63,7 +64,8 @@ def x_junction(img_f: np.ndarray, p: np.ndarray, ex: np.ndarray, ey: np.ndarray,
 
     * ``score`` (M,): the smaller of (a) the smallest signed distance of any quadrant sample from
       ``mid`` towards its pair's side and (b) one minus the largest distance from ``mid`` of the
-      samples on the four edges (0.2 and 0.3 of the way to the lattice neighbours), both over
+      samples on the four edges (0.2 and 0.3 of the way to the lattice neighbours, each the nearest to
+      ``mid`` of itself and the samples :data:`EDGE_SLACK_PX` either side across the edge), both over
       ``|A - B| / 2``; 1 for an ideal X, <= 0 when a quadrant is cut by an edge, the field of view's
       rim or another corner, or when the point is off the edges' crossing;
     * ``polarity`` (M,): ``sign(A - B)``, +1 when the (+ex, +ey) quadrant is bright;
@@ -118,7 +120,7 @@ def x_junction(img_f: np.ndarray, p: np.ndarray, ex: np.ndarray, ey: np.ndarray,
         )
         vec = np.stack([ex, ex, ey, ey], axis=1)  # (M, 4, 2)
         e_pts = (p[:, None, None, :] + off[..., None] * vec[:, :, None, :]).reshape(m, -1, 2)
-    e_val = bilinear(img_f, e_pts.reshape(-1, 2)).reshape(m, -1)
+    e_val = _edge_values(img_f, e_pts, ex, ey, mid)
     if open_sides is None:
         edge_term = 1.0 - np.abs(e_val - mid[:, None]).max(axis=1) / half
     else:  # within TOLERANT_EDGE_DEV of half the contrast from their median passes X_SCORE_MIN
@@ -126,6 +128,29 @@ def x_junction(img_f: np.ndarray, p: np.ndarray, ex: np.ndarray, ey: np.ndarray,
         edge_term = 1.0 - edge_dev * (1.0 - X_SCORE_MIN) / TOLERANT_EDGE_DEV
     score = np.minimum(np.minimum(pair_a, pair_b) / half, edge_term)
     return score, sign.astype(np.int64), contrast, mid
+
+
+def _edge_values(img_f, e_pts, ex, ey, mid):
+    """Grey levels at the edge samples ``e_pts`` (M, 8, 2), two on each side in the order +ex, -ex, +ey,
+    -ey: of the sample at the point and those :data:`EDGE_SLACK_PX` either side across the side's
+    direction, the one nearest ``mid``.
+
+    The side's direction is the lattice vector, a chord to the neighbouring corner; perspective and lens
+    distortion bend the real edge a little away from it, and a sharp camera's edge is 1-2 px wide, so a
+    sample on the chord 0.2-0.3 of a square out can miss the edge's mid level by half its contrast. A
+    sample within half a pixel across still finds it; a point part-way along an edge (the false fixed
+    point the edge test rejects) has no edge across there at all.
+    """
+    m = len(e_pts)
+    vals = bilinear(img_f, e_pts.reshape(-1, 2)).reshape(m, -1)
+    vec = np.repeat(np.stack([ex, ex, ey, ey], axis=1), 2, axis=1)
+    n = np.stack([-vec[..., 1], vec[..., 0]], axis=-1)
+    n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-9)
+    best = vals
+    for sgn in (-1.0, 1.0):
+        v = bilinear(img_f, (e_pts + sgn * EDGE_SLACK_PX * n).reshape(-1, 2)).reshape(m, -1)
+        best = np.where(np.abs(v - mid[:, None]) < np.abs(best - mid[:, None]), v, best)
+    return best
 
 
 def _cells(img_f: np.ndarray, p00, p10, p01, p11):

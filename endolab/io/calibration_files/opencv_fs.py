@@ -1,0 +1,117 @@
+"""OpenCV FileStorage calibration files (YAML, XML, JSON), as OpenCV's calibration sample writes them.
+
+The keys are those of OpenCV's ``camera_calibration`` sample and its tutorials
+(``tutorial_camera_charuco.yml``): ``image_width``, ``image_height`` (px), ``camera_matrix`` (3x3,
+px), ``distortion_coefficients`` (1xN, OpenCV order), ``avg_reprojection_error`` (px),
+``calibration_time``. endolab adds each transform as a 4x4 ``opencv-matrix`` under its own name
+(``T_scope_cam``, mm) and the provenance as one JSON string, ``endolab_provenance``; a reader that
+does not know them ignores them. The text is made and parsed by ``cv2.FileStorage`` itself (in
+memory), so OpenCV reads what endolab writes. OpenCV 5 writes ``%YAML 1.2``; OpenCV 4 writes and reads
+``%YAML:1.0``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ...errors import DataError, InputError
+from .record import CalibrationRecord
+
+__all__ = ["EXTENSIONS", "dumps", "loads", "is_opencv_json"]
+
+EXTENSIONS = (".yml", ".yaml", ".xml", ".json")
+_KNOWN = {"image_width", "image_height", "camera_matrix", "distortion_coefficients", "endolab_provenance"}
+
+
+def is_opencv_json(data: object) -> bool:
+    """True for a parsed JSON object with at least one ``{"type_id": "opencv-matrix"}`` value."""
+    return isinstance(data, dict) and any(
+        isinstance(v, dict) and v.get("type_id") == "opencv-matrix" for v in data.values()
+    )
+
+
+def dumps(record: CalibrationRecord, suffix: str) -> str:
+    """FileStorage text of ``record``; ``suffix`` (``.yml``, ``.yaml``, ``.xml``, ``.json``) sets syntax."""
+    if suffix not in EXTENSIONS:
+        raise InputError(f"an OpenCV FileStorage file ends in one of {EXTENSIONS}; got {suffix!r}")
+    fs = cv2.FileStorage(
+        ".yml" if suffix == ".yaml" else suffix, cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_MEMORY
+    )
+    created = record.provenance.get("created_utc")
+    if isinstance(created, str):
+        fs.write("calibration_time", created)
+    if record.image_size is not None:
+        fs.write("image_width", int(record.image_size[0]))
+        fs.write("image_height", int(record.image_size[1]))
+    if record.K is not None:
+        fs.write("camera_matrix", np.array(record.K))
+        dist = np.zeros(0) if record.dist is None else record.dist
+        if dist.size:
+            fs.write("distortion_coefficients", np.array(dist).reshape(1, -1))
+    rms = [s.get("rms_px") for s in record.provenance.get("solvers", []) if isinstance(s, dict)]
+    rms = [r for r in rms if isinstance(r, (int, float))]
+    if rms:
+        fs.write("avg_reprojection_error", float(rms[0]))
+    for name, T in sorted(record.transforms.items()):
+        fs.write(name, np.array(T))
+    if record.provenance:
+        fs.write("endolab_provenance", json.dumps(dict(record.provenance), allow_nan=False))
+    return fs.releaseAndGetString()
+
+
+def _open(text: str, path: Path):
+    try:
+        fs = cv2.FileStorage(text, cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_MEMORY)
+    except (cv2.error, SystemError) as exc:
+        cause = exc.__cause__ if isinstance(exc, SystemError) and exc.__cause__ else exc
+        last = (str(cause).strip().splitlines() or ["unreadable"])[-1]
+        raise DataError(
+            f"{path} is not a readable OpenCV FileStorage file ({last}); is it truncated?"
+        ) from None
+    if not fs.isOpened():
+        raise DataError(f"{path} is not an OpenCV FileStorage file (YAML, XML or JSON); check --from")
+    return fs
+
+
+def _matrix(fs, key: str, path: Path) -> np.ndarray:
+    node = fs.getNode(key)
+    mat = node.mat() if node.isMap() else None
+    if mat is None:
+        raise DataError(f"{path}: {key} is not an opencv-matrix (rows, cols, dt, data); is it damaged?")
+    return np.asarray(mat, dtype=np.float64)
+
+
+def loads(text: str, path: Path) -> CalibrationRecord:
+    """Parse FileStorage text from ``path``; it must hold a ``camera_matrix`` or ``T_dst_src`` matrices."""
+    fs = _open(text, path)
+    try:
+        keys = list(fs.root().keys())
+        transforms = {k: _matrix(fs, k, path) for k in keys if k.startswith("T_") and k not in _KNOWN}
+        if "camera_matrix" not in keys and not transforms:
+            raise DataError(
+                f"{path} has no camera_matrix and no T_dst_src transform, so it is no calibration; "
+                "check that it is the calibration file"
+            )
+        K = _matrix(fs, "camera_matrix", path) if "camera_matrix" in keys else None
+        dist = _matrix(fs, "distortion_coefficients", path) if "distortion_coefficients" in keys else None
+        size = None
+        if "image_width" in keys and "image_height" in keys:
+            size = (int(fs.getNode("image_width").real()), int(fs.getNode("image_height").real()))
+        provenance = {}
+        if "endolab_provenance" in keys:
+            try:
+                provenance = json.loads(fs.getNode("endolab_provenance").string())
+            except json.JSONDecodeError:
+                raise DataError(f"{path}: endolab_provenance is not valid JSON; is it damaged?") from None
+    finally:
+        fs.release()
+    try:
+        return CalibrationRecord(
+            K=K, dist=dist, image_size=size, transforms=transforms, provenance=provenance
+        )
+    except InputError as exc:
+        raise DataError(f"{path}: {exc}") from None

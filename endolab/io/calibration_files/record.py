@@ -1,0 +1,263 @@
+"""The format-neutral content of a calibration file: :class:`CalibrationRecord`.
+
+A record holds what the formats of the field hold, in endolab's conventions: an optional camera
+(pinhole matrix ``K`` in px, distortion coefficients in OpenCV's order, image size), named transforms
+``T_dst_src`` (4x4, mm; each maps points in frame ``src`` to frame ``dst``), and a provenance dict
+(endolab and package versions, the solvers and their residuals, a bound, the data's checksum). Every
+format reader returns one and every writer takes one; endolab's own JSON keeps all of it, the others
+keep what they can hold.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+
+import numpy as np
+
+from ...errors import InputError
+
+__all__ = ["CalibrationRecord", "split_name", "transform_name", "from_results"]
+
+_NAME = re.compile(r"^T_([A-Za-z0-9]+)_([A-Za-z0-9]+)$")
+
+
+def split_name(name: str) -> tuple[str, str]:
+    """``"T_dst_src"`` -> ``("dst", "src")``; frame names are letters and digits only.
+
+    Raises
+    ------
+    InputError
+        If ``name`` is not of that form (the message says what to write instead).
+    """
+    m = _NAME.match(name) if isinstance(name, str) else None
+    if m is None:
+        raise InputError(
+            f"transform name {name!r} is not of the form T_dst_src (two frame names of letters and "
+            "digits, e.g. T_scope_cam: camera to scope marker); rename it"
+        )
+    return m.group(1), m.group(2)
+
+
+def transform_name(dst: str, src: str) -> str:
+    """The name ``T_dst_src`` of the transform that maps frame ``src`` to frame ``dst`` (checked)."""
+    name = f"T_{dst}_{src}"
+    split_name(name)
+    return name
+
+
+def _check_T(T, name: str) -> np.ndarray:
+    """A finite (4, 4) homogeneous matrix with bottom row (0, 0, 0, 1), as a read-only float64 copy.
+
+    Rigidity is not required: PLUS's image calibrations (``Image`` -> ``Probe``) scale px to mm.
+    """
+    try:
+        A = np.array(T, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"transform {name} is not a 4x4 array of numbers ({exc})") from None
+    if A.shape != (4, 4) or not np.all(np.isfinite(A)):
+        raise InputError(f"transform {name} must be a finite 4x4 matrix; got shape {A.shape}")
+    if not np.allclose(A[3], [0.0, 0.0, 0.0, 1.0], atol=1e-9):
+        raise InputError(f"transform {name} must have the bottom row 0 0 0 1; got {A[3].tolist()}")
+    if abs(np.linalg.det(A[:3, :3])) < 1e-12:
+        raise InputError(f"transform {name} is singular (its 3x3 block has determinant 0)")
+    A[3] = (0.0, 0.0, 0.0, 1.0)
+    A.setflags(write=False)
+    return A
+
+
+@dataclass(frozen=True, eq=False)
+class CalibrationRecord:
+    """What a calibration file holds, in endolab's units and frame names.
+
+    Parameters
+    ----------
+    K : array_like, shape (3, 3), or None
+        Camera matrix ``[[fx, s, cx], [0, fy, cy], [0, 0, 1]]`` (px), OpenCV's convention.
+    dist : array_like, shape (N,), or None
+        Distortion coefficients in OpenCV's order ``(k1, k2, p1, p2[, k3[, k4, k5, k6]])``; a (1, N)
+        array is flattened. Requires ``K``.
+    image_size : tuple of int, or None
+        ``(width, height)`` in px.
+    transforms : mapping of str to array_like (4, 4)
+        ``{"T_dst_src": T}`` in mm; ``T @ [p_src, 1] = [p_dst, 1]``.
+    provenance : mapping
+        JSON-safe metadata; :func:`from_results` fills ``endolab``, ``packages``, ``created_utc``,
+        ``solvers`` (each with its method and residual RMS), ``bound`` and ``data_sha256``.
+    """
+
+    K: np.ndarray | None = None
+    dist: np.ndarray | None = None
+    image_size: tuple[int, int] | None = None
+    transforms: Mapping[str, np.ndarray] = field(default_factory=dict)
+    provenance: Mapping = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        K = dist = size = None
+        if self.K is not None:
+            K = np.array(self.K, dtype=np.float64)
+            if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
+                raise InputError(f"K must be a finite 3x3 camera matrix with fx, fy > 0; got {K.tolist()}")
+            K.setflags(write=False)
+        if self.dist is not None:
+            if K is None:
+                raise InputError("dist was given without K; a distortion needs its camera matrix")
+            dist = np.array(self.dist, dtype=np.float64).ravel()
+            if dist.size not in (0, 4, 5, 8, 12, 14) or not np.all(np.isfinite(dist)):
+                raise InputError(f"dist must hold 0, 4, 5, 8, 12 or 14 finite numbers; got {dist.size}")
+            dist.setflags(write=False)
+        if self.image_size is not None:
+            size = tuple(int(v) for v in self.image_size)
+            if len(size) != 2 or min(size) <= 0 or size != tuple(self.image_size):
+                raise InputError(
+                    f"image_size must be (width, height) in px, two positive integers; got "
+                    f"{self.image_size!r}"
+                )
+        if not isinstance(self.transforms, Mapping):
+            raise InputError(
+                f"transforms must be a dict of T_dst_src -> 4x4; got {type(self.transforms).__name__}"
+            )
+        transforms = {}
+        for name, T in self.transforms.items():
+            split_name(name)
+            transforms[name] = _check_T(T, name)
+        if not isinstance(self.provenance, Mapping):
+            raise InputError(f"provenance must be a dict; got {type(self.provenance).__name__}")
+        object.__setattr__(self, "K", K)
+        object.__setattr__(self, "dist", dist)
+        object.__setattr__(self, "image_size", size)
+        object.__setattr__(self, "transforms", MappingProxyType(transforms))
+        object.__setattr__(self, "provenance", MappingProxyType(dict(self.provenance)))
+
+    def camera(self):
+        """The camera as an :class:`endolab.camera.CameraModel` (radtan); needs ``K`` and the image size."""
+        from ...camera import CameraModel
+
+        if self.K is None or self.image_size is None:
+            raise InputError("this calibration has no camera matrix and image size, so no CameraModel")
+        return CameraModel(self.K, np.zeros(0) if self.dist is None else self.dist, self.image_size)
+
+    def transform(self, name: str | None = None) -> tuple[str, np.ndarray]:
+        """The one transform ``name`` (or the only one), as ``(name, T)``, for one-transform formats.
+
+        Raises
+        ------
+        InputError
+            If there is none, or several and ``name`` is None (the message lists them), or ``name``
+            is not among them.
+        """
+        names = sorted(self.transforms)
+        if name is None:
+            if len(names) == 1:
+                return names[0], self.transforms[names[0]]
+            what = "no transform" if not names else f"{len(names)} transforms ({', '.join(names)})"
+            raise InputError(f"this calibration holds {what}; pick one with --transform NAME")
+        if name not in self.transforms:
+            have = ", ".join(names) or "none"
+            raise InputError(f"no transform {name!r} in this calibration (it has: {have})")
+        return name, self.transforms[name]
+
+
+def _result_parts(result) -> tuple[dict, dict, dict]:
+    """``(camera fields, transforms, solver entry)`` of one solver result."""
+    from ...se3 import from_R_t
+    from ...solvers.camera_calib import CameraCalibration
+    from ...solvers.handeye import HandEyeResult
+    from ...solvers.invariant_point import InvariantPointResult
+    from ...solvers.pivot import PivotResult
+
+    kind = type(result).__name__
+    if isinstance(result, CameraCalibration):
+        cam = result.camera
+        if cam.model != "radtan" or cam.rotation is not None:
+            raise InputError(f"only radtan cameras without image rotation can be saved; got {cam.model}")
+        camera = {"K": cam.K, "dist": cam.dist, "image_size": cam.image_size}
+        return camera, {}, {"result": kind, "rms_px": result.rms_px, "n_points": result.n_points}
+    if isinstance(result, HandEyeResult):
+        T = {"T_scope_cam": result.T_scope_cam, "T_tracker_grid": result.T_tracker_grid}
+        d = result.diagnostics
+        entry = {
+            "result": kind,
+            "method": result.method,
+            "refined": result.refined,
+            "rms_rotation_deg": float(np.sqrt(np.mean(np.square(d.rot_residual_deg)))),
+            "rms_translation_mm": float(np.sqrt(np.mean(np.square(d.trans_residual_mm)))),
+            "sd_rotation_deg": d.rot_std_deg,
+            "sd_translation_mm": d.trans_std_mm,
+            "n_poses": d.n_poses,
+        }
+        return {}, T, entry
+    if isinstance(result, PivotResult):
+        eye = np.eye(3)
+        T = {
+            "T_tool_tip": from_R_t(eye, result.p_tool_tip),
+            "T_tracker_pivot": from_R_t(eye, result.p_tracker_pivot),
+        }
+        return (
+            {},
+            T,
+            {"result": kind, "method": result.method, "rms_mm": result.rms_mm, "n_poses": result.n_poses},
+        )
+    if isinstance(result, InvariantPointResult):
+        T = {
+            "T_scope_cam": result.T_scope_cam,
+            "T_tracker_point": from_R_t(np.eye(3), result.p_tracker_point),
+        }
+        entry = {"result": kind, "loss": result.loss, "rms_mm": result.rms_mm, "n_frames": result.n_frames}
+        return {}, T, entry
+    raise InputError(
+        f"cannot make a calibration record from a {kind}; pass a CameraCalibration, HandEyeResult, "
+        "PivotResult or InvariantPointResult"
+    )
+
+
+def from_results(
+    *results, data_sha256: str | None = None, bound: Mapping | None = None, extra: Mapping | None = None
+) -> CalibrationRecord:
+    """One record from one or more solver results, with their provenance.
+
+    Parameters
+    ----------
+    *results : CameraCalibration, HandEyeResult, PivotResult or InvariantPointResult
+        A camera calibration gives ``K``, ``dist``, ``image_size``; a hand-eye result ``T_scope_cam``
+        and ``T_tracker_grid``; a pivot ``T_tool_tip`` and ``T_tracker_pivot`` (translations: the tip
+        in the tool frame and the pivot in the tracker frame, as PLUS stores ``StylusTipToStylus``);
+        an invariant point ``T_scope_cam`` and ``T_tracker_point``. A later result's transform of the
+        same name replaces an earlier one's.
+    data_sha256 : str, optional
+        Checksum of the data the results came from (e.g. ``endolab.io.session.session_checksum``).
+    bound : mapping, optional
+        A precision bound to keep beside the estimate, e.g. ``{"name": "CRB", "sd_mm": 0.4}``.
+    extra : mapping, optional
+        More JSON-safe provenance keys.
+
+    Returns
+    -------
+    CalibrationRecord
+    """
+    from ..provenance import jsonable, package_versions
+
+    if not results:
+        raise InputError("from_results needs at least one solver result")
+    camera: dict = {}
+    transforms: dict = {}
+    solvers = []
+    for result in results:
+        cam, T, entry = _result_parts(result)
+        camera.update(cam)
+        transforms.update(T)
+        solvers.append(entry)
+    packages = package_versions()
+    provenance = {
+        "endolab": packages["endolab"],
+        "packages": packages,
+        "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "solvers": solvers,
+        "bound": None if bound is None else dict(bound),
+        "data_sha256": data_sha256,
+        **dict(extra or {}),
+    }
+    return CalibrationRecord(transforms=transforms, provenance=jsonable(provenance, "provenance"), **camera)

@@ -2,7 +2,8 @@
 
 The face of the package (with :mod:`endolab.reproduce`): it parses arguments and calls the layers
 below. One module per group of commands: :mod:`.acquisition` (``devices``, ``record``, ``replay``, ``verify``,
-``emulate``), :mod:`.datasets` (``record-dataset``), :mod:`.study` (``study run|status|report|list``).
+``emulate``), :mod:`.datasets` (``record-dataset``), :mod:`.convert` (``convert``), :mod:`.study`
+(``study run|status|report|list``).
 A failure is one line on stderr with an exit status per kind of failure (:mod:`.failures`);
 ``endolab --debug COMMAND`` shows the traceback instead.
 """
@@ -55,11 +56,13 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--fast", action="store_true", help="reduced mode, as the tests use")
     rep.set_defaults(func=_reproduce)
     from .acquisition import add_acquisition_commands  # imported here: `python -m endolab.cli.emulate`
-    from .datasets import add_dataset_commands  # (the emulator process) needs none of them
+    from .convert import add_convert_command  # (the emulator process) needs none of them
+    from .datasets import add_dataset_commands
     from .study import add_study_commands
 
     add_acquisition_commands(sub)
     add_dataset_commands(sub)
+    add_convert_command(sub)
     add_study_commands(sub)
     return parser
 

@@ -107,9 +107,20 @@ class BardCalibrationData:
     T_cam_grid: np.ndarray
 
 
-def load_bard_webcam() -> BardCalibrationData:
-    """Load ``data/bard_webcam_640x480`` (see its SOURCE.md)."""
-    d = _folder("bard_webcam_640x480")
+def _folder_or(folder, name: str) -> Path:
+    """``folder`` (any folder laid out as the shipped one, e.g. written by ``io.calibration_files``), or
+    the shipped ``data/<name>``."""
+    if folder is None:
+        return _folder(name)
+    path = Path(folder)
+    if not path.is_dir():
+        raise InputError(f"folder {path} does not exist or is not a folder")
+    return path
+
+
+def load_bard_webcam(folder=None) -> BardCalibrationData:
+    """Load ``data/bard_webcam_640x480`` (see its SOURCE.md), or ``folder`` laid out the same way."""
+    d = _folder_or(folder, "bard_webcam_640x480")
     views = range(12)
     return BardCalibrationData(
         image_paths=[d / f"calib.images.{i}.png" for i in views],
@@ -276,9 +287,12 @@ def load_niftk_handeye(session: int = 0) -> TrackedCameraData:
     )
 
 
-def load_viking_handeye() -> TrackedCameraData:
-    """Viking stereo laparoscope (left channel) with a tracked pattern (scikit-surgerycalibration, BSD-3)."""
-    d = _folder("sksc_viking_paper_18_36_09")
+def load_viking_handeye(folder=None) -> TrackedCameraData:
+    """Viking stereo laparoscope (left channel) with a tracked pattern (scikit-surgerycalibration, BSD-3).
+
+    ``folder``: any folder laid out as ``data/sksc_viking_paper_18_36_09`` (default: that one).
+    """
+    d = _folder_or(folder, "sksc_viking_paper_18_36_09")
     views = range(len(list(d.glob("calib.left.extrinsics.*.txt"))))
     T_cam_scope = _load_T(d / "calib.left.handeye.txt", "handeye")  # marker->camera: see module docstring
     return TrackedCameraData(

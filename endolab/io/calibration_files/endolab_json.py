@@ -11,6 +11,7 @@ Layout (version 1)::
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 from ...errors import DataError, InputError
@@ -20,6 +21,7 @@ from .record import CalibrationRecord
 __all__ = ["FORMAT_TAG", "VERSION", "dumps", "loads", "is_endolab"]
 
 FORMAT_TAG = "endolab-calibration"
+_ROW = re.compile(r"\[\s+([-+0-9.eE,\s]+?)\s+\]")  # a list of numbers: one line, e.g. a matrix row
 VERSION = 1
 
 
@@ -44,7 +46,8 @@ def dumps(record: CalibrationRecord) -> str:
         "transforms": dict(record.transforms),
         "provenance": dict(record.provenance),
     }
-    return json.dumps(jsonable(doc, "calibration"), indent=2, allow_nan=False) + "\n"
+    text = json.dumps(jsonable(doc, "calibration"), indent=2, allow_nan=False)
+    return _ROW.sub(lambda m: "[" + " ".join(m.group(1).split()) + "]", text) + "\n"
 
 
 def loads(text: str, path: Path) -> CalibrationRecord:

@@ -41,9 +41,11 @@ def dumps(record: CalibrationRecord, suffix: str) -> str:
     fs = cv2.FileStorage(
         ".yml" if suffix == ".yaml" else suffix, cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_MEMORY
     )
+    other = record.provenance.get("opencv")
+    other = dict(other) if isinstance(other, dict) else {}
     created = record.provenance.get("created_utc")
     if isinstance(created, str):
-        fs.write("calibration_time", created)
+        other.setdefault("calibration_time", created)
     if record.image_size is not None:
         fs.write("image_width", int(record.image_size[0]))
         fs.write("image_height", int(record.image_size[1]))
@@ -55,7 +57,10 @@ def dumps(record: CalibrationRecord, suffix: str) -> str:
     rms = [s.get("rms_px") for s in record.provenance.get("solvers", []) if isinstance(s, dict)]
     rms = [r for r in rms if isinstance(r, (int, float))]
     if rms:
-        fs.write("avg_reprojection_error", float(rms[0]))
+        other.setdefault("avg_reprojection_error", float(rms[0]))
+    for key, value in other.items():
+        if isinstance(value, (str, int, float)) and not isinstance(value, bool) and key not in _KNOWN:
+            fs.write(key, value)
     for name, T in sorted(record.transforms.items()):
         fs.write(name, np.array(T))
     if record.provenance:
@@ -85,6 +90,17 @@ def _matrix(fs, key: str, path: Path) -> np.ndarray:
     return np.asarray(mat, dtype=np.float64)
 
 
+def _scalar(node):
+    """A string or number node's value (``calibration_time``, ``flags``, ``info``), else None."""
+    if node.isString():
+        return node.string()
+    if node.isInt():
+        return int(node.real())
+    if node.isReal():
+        return float(node.real())
+    return None
+
+
 def loads(text: str, path: Path) -> CalibrationRecord:
     """Parse FileStorage text from ``path``; it must hold a ``camera_matrix`` or ``T_dst_src`` matrices."""
     fs = _open(text, path)
@@ -102,6 +118,8 @@ def loads(text: str, path: Path) -> CalibrationRecord:
         if "image_width" in keys and "image_height" in keys:
             size = (int(fs.getNode("image_width").real()), int(fs.getNode("image_height").real()))
         provenance = {}
+        other = {k: _scalar(fs.getNode(k)) for k in keys if k not in _KNOWN and k not in transforms}
+        other = {k: v for k, v in other.items() if v is not None}
         if "endolab_provenance" in keys:
             try:
                 provenance = json.loads(fs.getNode("endolab_provenance").string())
@@ -109,6 +127,8 @@ def loads(text: str, path: Path) -> CalibrationRecord:
                 raise DataError(f"{path}: endolab_provenance is not valid JSON; is it damaged?") from None
     finally:
         fs.release()
+    if other and "opencv" not in provenance:
+        provenance["opencv"] = other
     try:
         return CalibrationRecord(
             K=K, dist=dist, image_size=size, transforms=transforms, provenance=provenance

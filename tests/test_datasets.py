@@ -1,12 +1,20 @@
 """The real datasets in data/ load with the transform directions their loaders document, and real
 pixels go through endolab's detector to the same corners SciKit-Surgery saved."""
 
+from pathlib import Path
+
 import cv2
 import numpy as np
+import pytest
 
+import endolab.experiments.progressive as prog
 from endolab import se3
+from endolab.errors import InputError
+from endolab.io import datasets
 from endolab.io.datasets import load_bard_webcam, load_niftk_handeye, load_pivot_mphy0026, load_viking_handeye
 from endolab.patterns import Chessboard
+
+REPO_DATA = Path(__file__).resolve().parents[1] / "data"
 
 
 def test_pivot_data():
@@ -91,3 +99,38 @@ def test_shipped_sessions_load_and_verify_as_they_are():
         assert s.problems == [] and s.notes == [] and s.closed, name
         assert s.ending.startswith("closed; how it ended is unknown"), name
         assert s.summary().splitlines()[0] == f"session {data / name}: {s.ending}"
+
+
+# ---- where the data is found (issue 18: an installed endolab has no data/ beside it) ----------------
+
+
+def test_data_dir_is_the_checkouts_data_or_endolab_data(tmp_path, monkeypatch):
+    monkeypatch.delenv("ENDOLAB_DATA", raising=False)
+    assert datasets.data_dir() == REPO_DATA
+    monkeypatch.setenv("ENDOLAB_DATA", str(tmp_path))
+    assert datasets.data_dir() == tmp_path
+    monkeypatch.setenv("ENDOLAB_DATA", str(tmp_path / "nowhere"))
+    with pytest.raises(InputError, match="ENDOLAB_DATA=.*nowhere is not a folder"):
+        datasets.data_dir()
+
+
+def test_an_installed_endolab_without_data_says_what_to_do(tmp_path, monkeypatch):
+    monkeypatch.delenv("ENDOLAB_DATA", raising=False)
+    site = tmp_path / "site-packages"  # the package as a wheel lays it out: no pyproject.toml, no data/
+    monkeypatch.setattr(datasets, "__file__", str(site / "endolab" / "io" / "datasets.py"))
+    with pytest.raises(InputError, match="data folder was not found.*ENDOLAB_DATA=.*folder="):
+        load_pivot_mphy0026()
+    with pytest.raises(InputError, match="data folder was not found"):
+        prog.default_session_path()
+    assert load_pivot_mphy0026(folder=REPO_DATA / "mphy0026_pivot")[1].shape == (1151, 4, 4)
+    monkeypatch.setenv("ENDOLAB_DATA", str(REPO_DATA))
+    assert load_viking_handeye().T_cam_grid.shape == (10, 4, 4)
+    assert prog.default_session_path() == REPO_DATA / "progressive_002"
+
+
+def test_a_loaders_folder_must_be_a_folder(tmp_path, monkeypatch):
+    with pytest.raises(InputError, match="is not a folder: name the mphy0026_pivot dataset's folder"):
+        load_pivot_mphy0026(folder=tmp_path / "absent")
+    monkeypatch.setenv("ENDOLAB_DATA", str(tmp_path))
+    with pytest.raises(InputError, match="endolab's data folder has no mphy0026_pivot"):
+        load_pivot_mphy0026()

@@ -209,9 +209,9 @@ def test_session_recorded_through_the_emulator_matches_direct_simulation(tmp_pat
 def test_shipped_session_loads_and_is_labelled_simulated():
     from endolab.io.session import Session
 
-    s = Session(prog.DEFAULT_SESSION)
+    s = Session(prog.default_session_path())
     assert s.closed and s.manifest["simulated"] is True and s.manifest["experiment"] == "progressive_002"
-    acq = prog.load_acquisition(prog.DEFAULT_SESSION)
+    acq = prog.load_acquisition(prog.default_session_path())
     assert acq.T_tracker_scope.shape == (PARAMS.n_frames, 4, 4) and np.isfinite(acq.T_tracker_scope).all()
 
 

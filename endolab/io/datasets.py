@@ -1,5 +1,9 @@
 """Loaders for the real public datasets in ``data/``, translated to endolab's ``T_dst_src`` once, here.
 
+The data folder is found by :func:`data_dir` (``$ENDOLAB_DATA``, or the checkout's ``data/``); it is not
+part of the installed package. Every loader also takes ``folder=``, the dataset's own folder, so that a
+lab can point it at its copy.
+
 Each folder keeps its ``SOURCE.md`` and licence; ``data/README.md`` lists them. The direction of every
 transform in the source files, and how it was checked, is written beside its loader:
 
@@ -25,6 +29,7 @@ transform in the source files, and how it was checked, is written beside its loa
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -34,7 +39,9 @@ from .. import se3
 from ..errors import InputError
 
 __all__ = [
+    "DATA_ENV",
     "data_dir",
+    "dataset_folder",
     "load_pivot_mphy0026",
     "BardCalibrationData",
     "load_bard_webcam",
@@ -47,15 +54,59 @@ __all__ = [
 ]
 
 
+DATA_ENV = "ENDOLAB_DATA"
+"""The environment variable that names endolab's data folder (the repository's ``data/``) anywhere."""
+
+
 def data_dir() -> Path:
-    """The repository's ``data/`` folder (next to the ``endolab`` package)."""
-    return Path(__file__).resolve().parents[2] / "data"
+    """endolab's data folder: the shipped datasets and recorded sessions (the repository's ``data/``).
+
+    Returns
+    -------
+    pathlib.Path
+        ``$ENDOLAB_DATA`` if that variable is set and non-empty; otherwise the ``data/`` folder of the
+        checkout endolab runs from (beside the ``endolab`` package and ``pyproject.toml``).
+
+    Raises
+    ------
+    InputError
+        ``$ENDOLAB_DATA`` names no folder, or endolab is installed (a wheel or ``pip install .``): the
+        data is not in the package (about 20 MB of sessions and photographs).
+    """
+    env = os.environ.get(DATA_ENV, "").strip()
+    if env:
+        path = Path(env).expanduser()
+        if not path.is_dir():
+            raise InputError(f"{DATA_ENV}={env} is not a folder: set it to a copy of endolab's data/ folder")
+        return path
+    root = Path(__file__).resolve().parents[2]
+    if (root / "pyproject.toml").is_file() and (root / "data").is_dir():
+        return root / "data"
+    raise InputError(
+        "endolab's data folder was not found: run from a checkout of the repository, set "
+        f"{DATA_ENV}=/path/to/endolab/data, or pass folder=... (session=... for a paper's recorded session)"
+    )
 
 
-def _folder(name: str) -> Path:
+def dataset_folder(name: str, folder: str | os.PathLike | None = None) -> Path:
+    """The folder of dataset or session ``name``: ``folder`` if given, else ``data_dir() / name``.
+
+    Raises
+    ------
+    InputError
+        The folder does not exist (or :func:`data_dir` cannot find the data).
+    """
+    if folder is not None:
+        path = Path(folder).expanduser()
+        if not path.is_dir():
+            raise InputError(f"folder={str(folder)!r} is not a folder: name the {name} dataset's folder")
+        return path
     path = data_dir() / name
     if not path.is_dir():
-        raise InputError(f"dataset folder {path} is missing; it ships with the endolab repository's data/")
+        raise InputError(
+            f"dataset folder {path} is missing: endolab's data folder has no {name}; set {DATA_ENV} to a "
+            "complete copy of the repository's data/ or pass folder=..."
+        )
     return path
 
 
@@ -63,8 +114,14 @@ def _load_T(path: Path, name: str, tol: float = 1e-5) -> np.ndarray:
     return se3.check_T(np.loadtxt(path), name, tol=tol)
 
 
-def load_pivot_mphy0026() -> tuple[np.ndarray, np.ndarray]:
+def load_pivot_mphy0026(folder: str | os.PathLike | None = None) -> tuple[np.ndarray, np.ndarray]:
     """1151 poses of a pointer pivoting about a fixed point (NDI Polaris; UCL MPHY0026, CC-BY).
+
+    Parameters
+    ----------
+    folder : str or Path, optional
+        The dataset's folder (default ``data_dir() / "mphy0026_pivot"``): one ``<ns timestamp>.txt`` 4x4
+        marker->tracker matrix per sample.
 
     Returns
     -------
@@ -73,7 +130,7 @@ def load_pivot_mphy0026() -> tuple[np.ndarray, np.ndarray]:
     T_tracker_pointer : numpy.ndarray, shape (N, 4, 4)
         Pointer marker poses (mm).
     """
-    files = sorted(_folder("mphy0026_pivot").glob("*.txt"), key=lambda p: int(p.stem))
+    files = sorted(dataset_folder("mphy0026_pivot", folder).glob("*.txt"), key=lambda p: int(p.stem))
     t_ns = np.array([int(p.stem) for p in files], dtype=np.int64)
     T = np.stack([_load_T(p, f"T_tracker_pointer ({p.name})") for p in files])
     return (t_ns - t_ns[0]) * 1e-9, T
@@ -107,9 +164,9 @@ class BardCalibrationData:
     T_cam_grid: np.ndarray
 
 
-def load_bard_webcam() -> BardCalibrationData:
-    """Load ``data/bard_webcam_640x480`` (see its SOURCE.md)."""
-    d = _folder("bard_webcam_640x480")
+def load_bard_webcam(folder: str | os.PathLike | None = None) -> BardCalibrationData:
+    """Load ``data/bard_webcam_640x480`` (see its SOURCE.md), or the same files in ``folder``."""
+    d = dataset_folder("bard_webcam_640x480", folder)
     views = range(12)
     return BardCalibrationData(
         image_paths=[d / f"calib.images.{i}.png" for i in views],
@@ -162,8 +219,9 @@ class PatternPhotos:
     reference: dict = field(default_factory=dict)
 
 
-def load_pattern_photos(name: str) -> PatternPhotos:
-    """The real photographs of ``name`` (one of :data:`PATTERN_PHOTO_SETS`).
+def load_pattern_photos(name: str, folder: str | os.PathLike | None = None) -> PatternPhotos:
+    """The real photographs of ``name`` (one of :data:`PATTERN_PHOTO_SETS`), from ``data_dir() / name`` or
+    from ``folder``, a copy of that set's folder.
 
     * ``"opencv_right_640x480"``: OpenCV's stereo sample, right camera: 13 views ``right01`` ..
       ``right14`` (no ``right10``) of a hand-held printed 9 x 6-corner chessboard whose outermost squares
@@ -182,7 +240,7 @@ def load_pattern_photos(name: str) -> PatternPhotos:
 
     if name not in PATTERN_PHOTO_SETS:
         raise InputError(f"name must be one of {PATTERN_PHOTO_SETS}; got {name!r}")
-    d = _folder(name)
+    d = dataset_folder(name, folder)
     K = dist = None
     if name == "opencv_right_640x480":
         pattern: object = Chessboard(9, 6, 25.0)
@@ -254,11 +312,15 @@ class TrackedCameraData:
 _NIFTK_SESSIONS = ("2018.03.14_15-04-12-628", "2018.03.14_15-05-00-756")
 
 
-def load_niftk_handeye(session: int = 0) -> TrackedCameraData:
-    """NifTK SmartLiver laparoscope hand-eye views (UCL MPHY0026, CC-BY); ``session`` is 0 or 1."""
+def load_niftk_handeye(session: int = 0, folder: str | os.PathLike | None = None) -> TrackedCameraData:
+    """NifTK SmartLiver laparoscope hand-eye views (UCL MPHY0026, CC-BY); ``session`` is 0 or 1.
+
+    ``folder`` is the dataset's folder, holding both sessions (default
+    ``data_dir() / "mphy0026_niftk_handeye"``).
+    """
     if session not in (0, 1):
         raise InputError(f"session must be 0 or 1 (two sessions ship); got {session!r}")
-    d = _folder("mphy0026_niftk_handeye") / _NIFTK_SESSIONS[session]
+    d = dataset_folder("mphy0026_niftk_handeye", folder) / _NIFTK_SESSIONS[session]
     n = len(list(d.glob("calib.left.camera.*.4x4")))
     saved = {
         f"T_scope_cam/{m}": _load_T(d / f"calib.left.eyehand.{m}.txt", f"eyehand.{m}")
@@ -276,9 +338,12 @@ def load_niftk_handeye(session: int = 0) -> TrackedCameraData:
     )
 
 
-def load_viking_handeye() -> TrackedCameraData:
-    """Viking stereo laparoscope (left channel) with a tracked pattern (scikit-surgerycalibration, BSD-3)."""
-    d = _folder("sksc_viking_paper_18_36_09")
+def load_viking_handeye(folder: str | os.PathLike | None = None) -> TrackedCameraData:
+    """Viking stereo laparoscope (left channel) with a tracked pattern (scikit-surgerycalibration, BSD-3).
+
+    ``folder``: the dataset's folder (default ``data_dir() / "sksc_viking_paper_18_36_09"``).
+    """
+    d = dataset_folder("sksc_viking_paper_18_36_09", folder)
     views = range(len(list(d.glob("calib.left.extrinsics.*.txt"))))
     T_cam_scope = _load_T(d / "calib.left.handeye.txt", "handeye")  # marker->camera: see module docstring
     return TrackedCameraData(

@@ -184,7 +184,6 @@ from .findings import fidelity_items as fidelity_items
 from .findings import findings_table as findings_table
 from .findings import reading_table as reading_table
 from .params import CORNER_MODES as CORNER_MODES
-from .params import DEFAULT_SESSION as DEFAULT_SESSION
 from .params import EVAL_TRIAL as EVAL_TRIAL
 from .params import LAYOUTS as LAYOUTS
 from .params import METHODS as METHODS
@@ -234,6 +233,7 @@ from .sources import EMULATOR_SCENES as EMULATOR_SCENES
 from .sources import RecordedCaptures as RecordedCaptures
 from .sources import RecordedSession as RecordedSession
 from .sources import dataset_params as dataset_params
+from .sources import default_session_path as default_session_path
 from .sources import emulator_scene_layout_1 as emulator_scene_layout_1
 from .sources import emulator_scene_layout_2 as emulator_scene_layout_2
 from .sources import emulator_scene_layout_3 as emulator_scene_layout_3

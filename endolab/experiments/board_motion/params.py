@@ -8,7 +8,6 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -172,8 +171,6 @@ CORNER_MODES = ("projected", "rendered")
 RECORDED_TRIALS = 8
 """Trials per layout and motion in the shipped session ``data/board_motion_001`` (with the 50
 evaluation poses of each): the session stays near 3 MB; more trials come from direct simulation."""
-
-DEFAULT_SESSION = Path(__file__).resolve().parents[3] / "data" / "board_motion_001"
 
 EVAL_TRIAL = -1
 """The trial index of the evaluation set (the 50 held-out poses of a layout and motion)."""

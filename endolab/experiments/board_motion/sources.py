@@ -18,10 +18,11 @@ import numpy as np
 from ..._validate import changed_fields
 from ...camera import CameraModel
 from ...errors import InputError
+from ...io.datasets import dataset_folder
 from ...io.session import Recorder, Session, session_size_bytes
 from ...sim.scene import SimScene
 from .calibration import calibrate_views
-from .params import DEFAULT_SESSION, EVAL_TRIAL, LAYOUTS, RECORDED_TRIALS, Params, make_tracker
+from .params import EVAL_TRIAL, LAYOUTS, RECORDED_TRIALS, Params, make_tracker
 from .simulation import (
     Protocol,
     corner_views,
@@ -423,9 +424,14 @@ def _layout_captures(s: Session, name: str, dev: str, k: int) -> dict:
     return captures
 
 
+def default_session_path() -> Path:
+    """``data/board_motion_001`` of endolab's data folder (:func:`endolab.io.datasets.data_dir`)."""
+    return dataset_folder("board_motion_001")
+
+
 def load_session(path=None) -> RecordedSession:
-    """Read a session folder written by :func:`record_dataset` (default ``data/board_motion_001``)."""
-    path = DEFAULT_SESSION if path is None else Path(path)
+    """Read a session folder written by :func:`record_dataset` (default :func:`default_session_path`)."""
+    path = default_session_path() if path is None else Path(path)
     s = Session(path)
     if s.manifest.get("experiment") != "paper001_board_motion":
         raise InputError(f"{path} is not a paper-001 session (experiment={s.manifest.get('experiment')!r})")

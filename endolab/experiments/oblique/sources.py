@@ -22,7 +22,7 @@ import numpy as np
 
 from ...acquire import EmulatedTrackerSource, ReplayTrackerSource
 from ...errors import InputError
-from ...io.datasets import data_dir
+from ...io.datasets import dataset_folder
 from ...io.session import Recorder, Session, session_size_bytes
 from ...sim.ndi_device.world import CHUNK
 from ...sim.scene import SimScene
@@ -426,8 +426,9 @@ class LiveSource:
 
 
 def default_session_path() -> Path:
-    """``data/oblique_000`` of the endolab checkout (the notebook's default recorded session)."""
-    return data_dir() / "oblique_000"
+    """``data/oblique_000`` of endolab's data folder (:func:`endolab.io.datasets.data_dir`; the notebook's
+    default recorded session)."""
+    return dataset_folder("oblique_000")
 
 
 def dataset_params(seed: int | None = None) -> Params:

@@ -110,7 +110,6 @@ from .equations import eq3_residuals as eq3_residuals
 from .equations import eq4_backward_residual as eq4_backward_residual
 from .equations import forward_error_mm as forward_error_mm
 from .findings import fidelity_items as fidelity_items
-from .params import DEFAULT_SESSION as DEFAULT_SESSION
 from .params import DIVOT_MM as DIVOT_MM
 from .params import EXPERIMENT as EXPERIMENT
 from .params import JUMP_FACTOR as JUMP_FACTOR
@@ -141,6 +140,7 @@ from .simulation import tracker_rate as tracker_rate
 from .sources import EMULATOR_SCENE as EMULATOR_SCENE
 from .sources import acquire as acquire
 from .sources import dataset_params as dataset_params
+from .sources import default_session_path as default_session_path
 from .sources import live_acquisition as live_acquisition
 from .sources import load_acquisition as load_acquisition
 from .sources import record_dataset as record_dataset

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -94,9 +93,6 @@ T_PIVOT_S, T_PROBE_S, T_SCOPE_S = (0.0, 8.0), (8.5, 10.5), 12.0
 
 EXPERIMENT = "progressive_002"
 """The ``experiment`` label of the recorded session's manifest."""
-
-DEFAULT_SESSION = Path(__file__).resolve().parents[3] / "data" / "progressive_002"
-"""The shipped session folder, ``data/progressive_002`` of the endolab checkout."""
 
 
 # ---- the error sources the idealised simulation leaves out (issue 15, item 4) -----------------------

@@ -14,11 +14,12 @@ from pathlib import Path
 import numpy as np
 
 from ...errors import InputError
+from ...io.datasets import dataset_folder
 from ...sim.ndi_device.world import CHUNK as EMULATOR_BLOCK_FRAMES
 from ...sim.scene import SimScene
 from ...sim.streams import TrackerStream
 from .calibration import Acquisition, StereoRig, board_corners, calibrate_rig
-from .params import DEFAULT_SESSION, EXPERIMENT, ErrorSources, Params
+from .params import EXPERIMENT, ErrorSources, Params
 from .simulation import board_views, build_scene, capture_frames, corner_noise, images_and_truth, tracker_rate
 
 EMULATOR_SCENE = "endolab.experiments.progressive.simulation:emulator_scene"
@@ -271,6 +272,11 @@ def record_dataset(params: Params, path, *, progress: bool = False) -> dict:
     }
 
 
+def default_session_path() -> Path:
+    """``data/progressive_002`` of endolab's data folder (:func:`endolab.io.datasets.data_dir`)."""
+    return dataset_folder("progressive_002")
+
+
 def load_acquisition(path) -> Acquisition:
     """Read a session folder written by :func:`record_dataset` (through
     :class:`~endolab.io.session.Session`: side documents with ``read_json``, stills with ``read_stills``;
@@ -340,7 +346,7 @@ def acquire(
     Acquisition
     """
     if source == "recorded":
-        return load_acquisition(DEFAULT_SESSION if session is None else session)
+        return load_acquisition(default_session_path() if session is None else session)
     if source == "simulate":
         return simulate_acquisition(params)
     if source == "live":

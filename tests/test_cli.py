@@ -66,6 +66,24 @@ def test_a_missing_session_is_one_line_in_a_real_process(tmp_path):
     assert run.stderr.count("\n") == 1
 
 
+def test_version_is_one_line_with_the_distributions_version(capsys, monkeypatch):
+    import importlib.metadata
+
+    import endolab
+    from endolab.cli import endolab_version
+
+    with pytest.raises(SystemExit) as info:
+        main(["--version"])
+    assert info.value.code == 0
+    assert capsys.readouterr().out == f"endolab {importlib.metadata.version('endolab')}\n"
+
+    def not_installed(name):
+        raise importlib.metadata.PackageNotFoundError(name)
+
+    monkeypatch.setattr(importlib.metadata, "version", not_installed)  # a source tree never installed
+    assert endolab_version() == endolab.__version__
+
+
 def test_usage_errors_keep_argparse_status(capsys):
     with pytest.raises(SystemExit) as info:
         main(["replay"])

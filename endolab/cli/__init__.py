@@ -13,7 +13,19 @@ import argparse
 import platform
 import sys
 
-__all__ = ["main"]
+__all__ = ["main", "endolab_version"]
+
+
+def endolab_version() -> str:
+    """endolab's version: the installed distribution's, else the package's ``__version__``."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("endolab")
+    except PackageNotFoundError:  # a source tree on sys.path that was never installed
+        from .. import __version__
+
+        return __version__
 
 
 def _info(_args) -> int:
@@ -45,6 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
         "report, 2 usage, 3 bad input, 4 device failure, 5 damaged data, 6 no convergence or detection, "
         "70 a bug (rerun with --debug and report the traceback), 130 interrupted.",
     )
+    parser.add_argument("--version", action="version", version=f"endolab {endolab_version()}")
     parser.add_argument(
         "--debug", action="store_true", help="show the Python traceback of a failure instead of one line"
     )

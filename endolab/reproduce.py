@@ -74,15 +74,19 @@ def write_fidelity_doc(figures: Path | None = None, doc: Path | None = None) -> 
     """Collect the notebooks' fidelity tables into ``docs/fidelity.md``; returns what it did, one line.
 
     Only a full-mode run writes it, and only when all three tables are in ``figures`` (a run of some of
-    the notebooks leaves the committed document alone).
+    the notebooks leaves the committed document alone). ``doc`` defaults to the checkout's
+    ``docs/fidelity.md``; an installed endolab (no checkout) writes ``fidelity.md`` beside the tables.
     """
     import pandas as pd
 
     from .experiments.fidelity import fidelity_markdown
-    from .io.provenance import figures_dir, write_text
+    from .io.provenance import checkout_root, figures_dir, write_text
 
     figures = figures_dir() if figures is None else Path(figures)
-    doc = Path(__file__).resolve().parents[1] / "docs" / "fidelity.md" if doc is None else Path(doc)
+    if doc is None:
+        root = checkout_root()
+        doc = figures / "fidelity.md" if root is None else root / "docs" / "fidelity.md"
+    doc = Path(doc)
     paths = {name: figures / f"{name}.csv" for name in FIDELITY_TABLES}
     missing = [str(p) for p in paths.values() if not p.is_file()]
     if missing:
@@ -122,7 +126,9 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     if not args.fast:
         sys.stderr.write(write_fidelity_doc() + "\n")
-    sys.stderr.write(f"figures and tables are in {os.environ.get('ENDOLAB_FIGURES_DIR', 'figures/')}\n")
+    from .io.provenance import figures_dir
+
+    sys.stderr.write(f"figures and tables are in {figures_dir()}\n")
     return 0
 
 

@@ -89,3 +89,17 @@ def test_the_table_and_the_document_carry_the_computed_verdicts(tmp_path):
     assert all(title in text for title in FIDELITY_TABLES.values())
     assert text.count("| Fig. 7 RMS range |") == 3
     assert pd.read_csv(figures / "p001_fidelity.csv").verdict.tolist() == list(table.verdict)
+
+
+def test_an_installed_endolab_writes_the_fidelity_doc_beside_the_tables(tmp_path, monkeypatch):
+    import endolab.io.provenance as prov
+
+    table = fidelity_table([FidelityItem("AX=BYC better in every layout", True, False)])
+    figures = tmp_path / "figures"
+    figures.mkdir()
+    for name in FIDELITY_TABLES:
+        table.to_csv(figures / f"{name}.csv", index=False)
+    monkeypatch.setattr(prov, "_package_root", lambda: tmp_path / "site-packages")  # no .git: installed
+    assert prov.checkout_root() is None
+    assert write_fidelity_doc(figures) == f"wrote {figures / 'fidelity.md'}"
+    assert (figures / "fidelity.md").is_file() and not (tmp_path / "docs").exists()

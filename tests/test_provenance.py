@@ -304,3 +304,4 @@ def test_figures_dir_env_checkout_and_fallback(tmp_path, monkeypatch):
 
 def test_package_root_is_the_parent_of_the_endolab_package():
     assert (prov._package_root() / "endolab" / "io" / "provenance.py").is_file()
+    assert prov.checkout_root() in (None, prov._package_root())  # a git checkout, or an export of one

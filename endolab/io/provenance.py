@@ -43,6 +43,7 @@ import numpy as np
 from ..errors import InputError
 
 __all__ = [
+    "checkout_root",
     "figures_dir",
     "provenance",
     "run_mode",
@@ -91,6 +92,13 @@ def _package_root() -> Path:
 def _in_checkout(root: Path) -> bool:
     """True when ``root`` is the top of a git working tree (``.git``: a directory, or a file in worktrees)."""
     return (root / ".git").exists()
+
+
+def checkout_root() -> Path | None:
+    """The git working tree endolab runs from (the parent of the ``endolab`` package), or None when
+    endolab is installed (a wheel or ``pip install .``: no ``.git`` beside the package)."""
+    root = _package_root()
+    return root if _in_checkout(root) else None
 
 
 def figures_dir() -> Path:

@@ -23,9 +23,9 @@ def endolab_version() -> str:
     try:
         return version("endolab")
     except PackageNotFoundError:  # a source tree on sys.path that was never installed
-        from .. import __version__
+        import endolab  # the package itself (its __version__), not a layer
 
-        return __version__
+        return endolab.__version__
 
 
 def _info(_args) -> int:

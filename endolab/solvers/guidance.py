@@ -135,6 +135,7 @@ def candidate_moves(
     *,
     rotations_deg: ArrayLike = ROTATIONS_DEG,
     translations_mm: ArrayLike = TRANSLATIONS_MM,
+    rolls_deg: ArrayLike | None = None,
 ) -> list[Move]:
     """The candidate moves: rotations about the camera axes through the pivot and translations along them.
 
@@ -147,26 +148,30 @@ def candidate_moves(
         Rotation magnitudes (deg, > 0); each is tried with both signs about x, y and z.
     translations_mm : array_like of float
         Translation magnitudes (mm, > 0); each is tried with both signs along x, y and z.
+    rolls_deg : array_like of float, optional
+        Magnitudes of the rolls about the viewing axis (deg, > 0; default ``rotations_deg``): rolling a
+        scope about its shaft keeps the pattern in view, so larger rolls than tilts are practical.
 
     Returns
     -------
     list of Move
-        ``6 len(rotations_deg) + 6 len(translations_mm)`` moves.
+        ``4 len(rotations_deg) + 2 len(rolls_deg) + 6 len(translations_mm)`` moves.
     """
     d = check_positive(pivot_depth_mm, "pivot_depth_mm")
     rots = as_float_array(rotations_deg, "rotations_deg", (None,))
     trans = as_float_array(translations_mm, "translations_mm", (None,))
-    if np.any(rots <= 0) or np.any(trans <= 0):
+    rolls = rots if rolls_deg is None else as_float_array(rolls_deg, "rolls_deg", (None,))
+    if np.any(rots <= 0) or np.any(trans <= 0) or np.any(rolls <= 0):
         raise InputError(
-            "rotations_deg and translations_mm must be positive magnitudes (the signs are tried)"
+            "rotations_deg, rolls_deg and translations_mm must be positive magnitudes (the signs are tried)"
         )
-    if len(rots) + len(trans) == 0:
+    if len(rots) + len(trans) + len(rolls) == 0:
         raise InputError("give at least one rotation or translation magnitude")
     pivot = np.array([0.0, 0.0, d])
     out = []
     for k, axis in enumerate(_AXES):
         e = np.eye(3)[k]
-        for a in rots:
+        for a in rolls if axis == "z" else rots:
             for s in (1.0, -1.0):
                 R = se3.exp_so3(math.radians(s * a) * e)
                 T = se3.from_R_t(R, pivot - R @ pivot)
@@ -432,6 +437,7 @@ def hand_eye_guidance(
     p_cam_tip: ArrayLike = (0.0, 0.0, 0.0),
     rotations_deg: ArrayLike = ROTATIONS_DEG,
     translations_mm: ArrayLike = TRANSLATIONS_MM,
+    rolls_deg: ArrayLike | None = None,
 ) -> Guidance:
     """The next move of a hand-eye acquisition (AX = XB, static pattern, moving scope) and the stop rule.
 
@@ -455,7 +461,7 @@ def hand_eye_guidance(
         The predicted RMS tip error at which to stop (mm, > 0).
     p_cam_tip : array_like, shape (3,)
         The tip in the camera frame (mm).
-    rotations_deg, translations_mm : array_like of float
+    rotations_deg, translations_mm, rolls_deg : array_like of float
         Candidate magnitudes (:func:`candidate_moves`).
 
     Returns
@@ -484,7 +490,9 @@ def hand_eye_guidance(
     now = predicted_tip_error_mm(F_now, X, p_cam_tip)
     C_last = se3.inv(X, check=False) @ se3.inv(A[-1], check=False) @ Y
     depth = float(se3.transform_points(C_last, workspace.p_grid.mean(0)[None])[0, 2])
-    moves = candidate_moves(max(depth, 1.0), rotations_deg=rotations_deg, translations_mm=translations_mm)
+    moves = candidate_moves(
+        max(depth, 1.0), rotations_deg=rotations_deg, translations_mm=translations_mm, rolls_deg=rolls_deg
+    )
     A_new = A[-1] @ X @ np.array([m.T_cam_camnew for m in moves]) @ se3.inv(X, check=False)
     feasible = workspace.admissible(A_new, X, Y)
     after = np.full(len(moves), math.inf)

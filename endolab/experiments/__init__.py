@@ -7,6 +7,7 @@
 - :mod:`.progressive` -- paper 002: progressive hand-eye calibration of a stereo laparoscope with an
   invariant dot (``notebooks/30_progressive_handeye.ipynb``);
 - :mod:`.design` -- the hand-eye design study (``notebooks/40_design_study.ipynb``);
+- :mod:`.guided_acquisition` -- guided against random hand-eye acquisition, simulated (``docs/guidance.md``);
 - :mod:`.teaching` -- the calibration concepts of ``notebooks/03_calibration_concepts.ipynb``;
 - :mod:`.catalogue` -- the named studies and recorded datasets the command line finds.
 

@@ -19,6 +19,7 @@ module                    problem
 :mod:`.invariant_point`   invariant point, paper 002 (``T_scope_cam``, ``p_tracker_point``), progressive
 :mod:`.rotation_centre`   rotation centre: Wu's RANSAC (paper 000), geometric circle, screw axis
 :mod:`.bounds`            Cramer-Rao machinery and hand-eye bounds; :mod:`.bounds_points` point problems
+:mod:`.guidance`          next move of a hand-eye acquisition from the Fisher information; stop rule
 ========================  ===================================================================================
 """
 

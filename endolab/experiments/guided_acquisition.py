@@ -155,7 +155,7 @@ class _Session:
 
     def __init__(self, seed: int) -> None:
         self.tracker = OpticalTracker(TRACKER, rng=np.random.default_rng([seed, 0]))
-        self.rng = np.random.default_rng([seed, 1])  # measurement noise (shared draws order per user)
+        self.rng = np.random.default_rng([seed, 1])  # measurement noise: the same stream for both users
         self.tremor = physiological_tremor(np.random.default_rng([seed, 2]))
         self.A_meas: list[np.ndarray] = []
         self.A_true: list[np.ndarray] = []
@@ -187,7 +187,7 @@ class _Session:
         return solve_hand_eye(np.array(self.A_meas), corners=corners, tracker_noise=noise)
 
 
-def _execute(sess: _Session, rng, g, X_hat: np.ndarray) -> None:
+def _execute(sess: _Session, rng, g) -> None:
     """The guided user: the best moves in order, each with execution error, until one pose is recorded."""
     X, Y = _truth()
     order = np.lexsort((np.abs([m.amount for m in g.moves]), g.after_mm))
@@ -296,7 +296,7 @@ def run_session(
                 translations_mm=TRANSLATIONS_MM,
                 rolls_deg=ROLLS_DEG,
             )
-            _execute(sess, user_rng, g, X_hat)
+            _execute(sess, user_rng, g)
         else:
             _random_user(sess, user_rng)
         fresh = False

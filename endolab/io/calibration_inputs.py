@@ -1,0 +1,225 @@
+"""What ``endolab calibrate`` reads: a folder of images, and a tool's poses from a file or a folder.
+
+Images: every file in the folder (not its sub-folders) whose suffix is in :data:`IMAGE_SUFFIXES`, in
+natural name order (``img2`` before ``img10``). Poses of one tool, mm, ``T_tracker_tool``:
+
+* a folder of text files, each a 4x4 matrix (whitespace separated; a NifTK/SciKit-Surgery
+  ``*.txt``/``*.4x4`` file, as ``data/mphy0026_pivot`` ships), in natural name order;
+* an NDI-style CSV (:func:`endolab.io.seqfile.read_ndi_csv`);
+* a PLUS sequence file ``.seq.mha`` (:func:`endolab.io.seqfile.read_seq_mha`).
+
+Poses that are not valid (a missing tool, an invalid transform) come back as NaN, so a caller can see
+how many were dropped; every failure is an :class:`~endolab.errors.InputError` or
+:class:`~endolab.errors.DataError` whose message names the file and says what to change.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .. import se3
+from ..errors import DataError, InputError
+
+__all__ = [
+    "IMAGE_SUFFIXES",
+    "POSE_SUFFIXES",
+    "image_files",
+    "read_image",
+    "files_sha256",
+    "ToolPoses",
+    "read_tool_poses",
+]
+
+#: Suffixes (lower case) of the files an image folder is read from.
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+#: Suffixes of the files a folder of 4x4 pose matrices is read from.
+POSE_SUFFIXES = (".txt", ".4x4")
+
+
+def _natural_key(path: Path) -> list:
+    return [int(s) if s.isdigit() else s.lower() for s in re.split(r"(\d+)", path.name)]
+
+
+def image_files(folder) -> list[Path]:
+    """The image files of ``folder`` (:data:`IMAGE_SUFFIXES`), in natural name order.
+
+    Raises
+    ------
+    InputError
+        ``folder`` is not a folder, or holds no image file (the message lists the suffixes read).
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise InputError(f"{folder} is not a folder; pass --images DIR, a folder of calibration images")
+    files = sorted(
+        (p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES), key=_natural_key
+    )
+    if not files:
+        raise InputError(
+            f"{folder} holds no images ({', '.join(IMAGE_SUFFIXES)}); pass the folder the calibration "
+            "photographs are in"
+        )
+    return files
+
+
+def files_sha256(paths) -> str:
+    """sha256 over the sorted ``name:sha256`` lines of the files ``paths`` (the data a calibration used)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for p in sorted(Path(p) for p in paths):
+        h.update(f"{p.name}:{hashlib.sha256(p.read_bytes()).hexdigest()}\n".encode())
+    return h.hexdigest()
+
+
+def read_image(path) -> np.ndarray:
+    """The image at ``path`` as stored (grey or BGR uint8); a file OpenCV cannot decode is a DataError."""
+    import cv2
+
+    path = Path(path)
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise DataError(
+            f"{path} is not a readable image (damaged, or not an image); remove it from the folder"
+        )
+    if img.dtype != np.uint8:  # 16-bit PNG/TIFF: scale to 8 bits, as the detectors need
+        img = (img.astype(np.float64) * (255.0 / max(float(img.max()), 1.0))).round().astype(np.uint8)
+    if img.ndim == 3 and img.shape[2] == 4:
+        img = img[:, :, :3]
+    return img
+
+
+@dataclass(frozen=True)
+class ToolPoses:
+    """One tool's poses as read from a file or folder.
+
+    Attributes
+    ----------
+    T_tracker_tool : numpy.ndarray, shape (N, 4, 4)
+        Poses (mm); NaN where the tool was not tracked.
+    t_s : numpy.ndarray, shape (N,)
+        Sample times (s) where the file has them, else ``0, 1, 2, ...``.
+    tool : str
+        The tool's name (the file's stem for a folder of matrices).
+    tools : tuple of str
+        Every tool the file holds.
+    source : str
+        What was read (``"folder"``, ``"ndi-csv"``, ``"seq-mha"``).
+    """
+
+    T_tracker_tool: np.ndarray
+    t_s: np.ndarray
+    tool: str
+    tools: tuple
+    source: str
+
+
+def _pick_tool(tools: list[str], tool: str | None, path: Path) -> str:
+    if not tools:
+        raise DataError(f"{path} holds no tracked tool; record the tool's poses first")
+    if tool is None:
+        if len(tools) == 1:
+            return tools[0]
+        raise InputError(f"{path} holds {len(tools)} tools ({', '.join(tools)}); pick one with --tool NAME")
+    if tool not in tools:
+        raise InputError(f"{path} has no tool {tool!r} (it has: {', '.join(tools)}); check --tool")
+    return tool
+
+
+def _read_folder(folder: Path) -> ToolPoses:
+    files = sorted(
+        (p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in POSE_SUFFIXES), key=_natural_key
+    )
+    if not files:
+        raise InputError(
+            f"{folder} holds no pose files ({', '.join(POSE_SUFFIXES)} files of a 4x4 matrix each); pass a "
+            "folder of pose files, an NDI .csv or a .seq.mha"
+        )
+    T = np.empty((len(files), 4, 4))
+    for i, p in enumerate(files):
+        try:
+            A = np.loadtxt(p, ndmin=2)
+        except ValueError as exc:
+            raise DataError(f"{p} is not a 4x4 matrix of numbers ({exc}); remove it or fix it") from None
+        if A.shape != (4, 4):
+            raise DataError(f"{p} holds a {A.shape[0]}x{A.shape[1] if A.ndim == 2 else 0} matrix, not 4x4")
+        try:
+            T[i] = se3.check_T(A, str(p), tol=1e-4)
+        except InputError as exc:
+            raise DataError(f"{p}: {exc}") from None
+    stems = [p.stem for p in files]
+    t = np.array([int(s) for s in stems], float) if all(s.isdigit() for s in stems) else None
+    if t is not None and len(set(len(s) for s in stems)) == 1 and len(stems[0]) >= 16:
+        t = (t - t[0]) * 1e-9  # nanosecond timestamps as names (NifTK, scikit-surgery)
+    else:
+        t = np.arange(len(files), dtype=float)
+    return ToolPoses(T, t, folder.name, (folder.name,), "folder")
+
+
+def _read_csv(path: Path, tool: str | None) -> ToolPoses:
+    from .seqfile import read_ndi_csv
+
+    try:
+        frames = read_ndi_csv(path)
+    except (ValueError, KeyError, IndexError) as exc:
+        if isinstance(exc, InputError):
+            raise DataError(str(exc)) from None
+        raise DataError(f"{path} is not a well-formed NDI-style CSV ({type(exc).__name__}: {exc})") from None
+    tools = list(dict.fromkeys(t for f in frames for t in f.tools))
+    name = _pick_tool(tools, tool, path)
+    rows = [f for f in frames if name in f.tools]
+    T = np.stack([f.pose(name) for f in rows]) if rows else np.zeros((0, 4, 4))
+    t = np.array([f.t_rx_ns for f in rows], float) * 1e-9
+    return ToolPoses(T, t - (t[0] if len(t) else 0.0), name, tuple(tools), "ndi-csv")
+
+
+def _read_mha(path: Path, tool: str | None) -> ToolPoses:
+    from .seqfile import read_seq_mha
+
+    seq = read_seq_mha(path)
+    name = _pick_tool(sorted(seq.transforms), tool, path)
+    return ToolPoses(
+        np.asarray(seq.transforms[name], float),
+        np.asarray(seq.t_s, float),
+        name,
+        tuple(sorted(seq.transforms)),
+        "seq-mha",
+    )
+
+
+def read_tool_poses(path, tool: str | None = None) -> ToolPoses:
+    """One tool's poses from a folder of 4x4 matrices, an NDI-style ``.csv`` or a PLUS ``.seq.mha``.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+    tool : str, optional
+        The tool, where the file holds several; default the only one.
+
+    Raises
+    ------
+    InputError
+        Missing path, unknown suffix, no such tool, or several tools and no ``tool``.
+    DataError
+        A damaged file or a matrix that is not a rigid 4x4 transform (the message names the file).
+    """
+    path = Path(path)
+    if path.is_dir():
+        return _read_folder(path)
+    if not path.exists():
+        raise InputError(
+            f"{path} does not exist; pass --poses FILE (.csv, .seq.mha) or a folder of 4x4 files"
+        )
+    name = path.name.lower()
+    if name.endswith(".csv"):
+        return _read_csv(path, tool)
+    if name.endswith(".mha"):
+        return _read_mha(path, tool)
+    raise InputError(
+        f"{path}: cannot read poses from a {path.suffix or 'suffix-less'} file; use an NDI-style .csv, a "
+        "PLUS .seq.mha, or a folder of 4x4 matrix files"
+    )

@@ -2,8 +2,8 @@
 
 The face of the package (with :mod:`endolab.reproduce`): it parses arguments and calls the layers
 below. One module per group of commands: :mod:`.acquisition` (``devices``, ``record``, ``replay``, ``verify``,
-``emulate``), :mod:`.datasets` (``record-dataset``), :mod:`.convert` (``convert``), :mod:`.study`
-(``study run|status|report|list``).
+``emulate``), :mod:`.datasets` (``record-dataset``), :mod:`.convert` (``convert``),
+:mod:`.calibrate` (``calibrate camera|pivot``), :mod:`.study` (``study run|status|report|list``).
 A failure is one line on stderr with an exit status per kind of failure (:mod:`.failures`);
 ``endolab --debug COMMAND`` shows the traceback instead.
 """
@@ -56,13 +56,15 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--fast", action="store_true", help="reduced mode, as the tests use")
     rep.set_defaults(func=_reproduce)
     from .acquisition import add_acquisition_commands  # imported here: `python -m endolab.cli.emulate`
-    from .convert import add_convert_command  # (the emulator process) needs none of them
+    from .calibrate import add_calibrate_commands  # (the emulator process) needs none of them
+    from .convert import add_convert_command
     from .datasets import add_dataset_commands
     from .study import add_study_commands
 
     add_acquisition_commands(sub)
     add_dataset_commands(sub)
     add_convert_command(sub)
+    add_calibrate_commands(sub)
     add_study_commands(sub)
     return parser
 
@@ -77,7 +79,11 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     name = " ".join(
-        ["endolab", args.command, *([args.study_action] if getattr(args, "study_action", None) else [])]
+        [
+            "endolab",
+            args.command,
+            *filter(None, [getattr(args, "study_action", None), getattr(args, "calibrate_action", None)]),
+        ]
     )
     return run_reporting(name, lambda: args.func(args), debug=args.debug)
 

@@ -1,0 +1,211 @@
+"""``endolab calibrate PROCEDURE``: calibrate from recorded data, write a calibration file and a report.
+
+Procedures: ``camera`` (Zhang, from a folder of chessboard or ChArUco images) and ``pivot`` (a tracked
+tool's tip, from a recorded session or a pose file). The computation is
+:mod:`endolab.acquire.calibrate`; the file is written through :mod:`endolab.io.calibration_files`
+(the format from ``--out``'s suffix or ``--format``), atomically, and only after the calibration
+succeeded; the outputs are checked before any work, so a bad ``--out`` fails at once. The report
+(``--report x.html``: the page and ``x.png``; or ``--report x.png``) shows residuals per view, the
+coverage of the pose space, the Cramér-Rao bound of the achieved design and the flagged outliers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+
+from ..errors import InputError
+
+__all__ = ["add_calibrate_commands"]
+
+_CAMERA_EXAMPLES = """examples:
+  endolab calibrate camera --images photos/ --chessboard 9x6 --square-mm 25 --out camera.json
+  endolab calibrate camera --images photos/ --charuco 5x7 --square-mm 40 --marker-mm 20 \\
+      --dictionary DICT_6X6_250 --out camera.yml --report camera.html
+--chessboard counts inner corners (a board of 10 x 7 squares is 9x6); --charuco counts squares.
+The calibration file's format follows the suffix (.json endolab, .yml OpenCV, a folder SciKit-Surgery;
+see 'endolab convert --help'). Images of one camera and one resolution only.
+"""
+
+_PIVOT_EXAMPLES = """examples:
+  endolab calibrate pivot --session sessions/pivot-2024-05-01 --tool pointer --out pointer.json
+  endolab calibrate pivot --poses pointer.csv --method weighted --out tip.json --report tip.html
+  endolab calibrate pivot --poses data/mphy0026_pivot --out tip.json     (a folder of 4x4 files)
+--poses reads an NDI-style .csv, a PLUS .seq.mha or a folder of 4x4 matrix text files. The file holds
+T_tool_tip (the tip in the tool frame, as PLUS's StylusTipToStylus) and T_tracker_pivot. The
+Cramer-Rao bound uses the tracker noise of --sigma-trans-mm and --sigma-rot-rad.
+"""
+
+
+def _size(text: str, what: str) -> tuple[int, int]:
+    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text or "")
+    if m is None:
+        raise InputError(f"{what} must be COLSxROWS, e.g. 9x6; got {text!r}")
+    return int(m.group(1)), int(m.group(2))
+
+
+def _pattern(args):
+    from ..patterns import CharucoBoard, Chessboard
+
+    if args.square_mm is None:
+        raise InputError("give the square size of the pattern with --square-mm MM (as printed, measured)")
+    if args.chessboard is not None:
+        cols, rows = _size(args.chessboard, "--chessboard")
+        return Chessboard(cols, rows, args.square_mm)
+    cols, rows = _size(args.charuco, "--charuco")
+    if args.marker_mm is None:
+        raise InputError("a ChArUco board needs --marker-mm MM (the side of its markers)")
+    return CharucoBoard(cols, rows, args.square_mm, args.marker_mm, args.dictionary)
+
+
+def _progress(args, what: str):
+    if args.quiet:
+        return None
+
+    def report(i: int, n: int, name: str) -> None:
+        end = "\n" if i >= n else ""
+        sys.stderr.write(f"\r{what} {i}/{n} {name}".ljust(60) + end)
+        sys.stderr.flush()
+
+    return report
+
+
+def _check_outputs(args) -> None:
+    from ..io.calibration_report import check_output_path, check_report_path
+
+    check_output_path(args.out, args.format)
+    if args.report is not None:
+        check_report_path(args.report)
+
+
+def _write(args, run) -> None:
+    from ..io.calibration_files import write_calibration
+    from ..io.calibration_report import write_report
+    from ..plotting.calibration_report import report_png
+
+    written = write_calibration(run.record, args.out, args.format)
+    if args.report is not None:
+        rep = run.report
+        png = report_png(rep)
+        written += write_report(
+            args.report, png, title=rep.title, summary=rep.summary, columns=rep.columns, rows=rep.rows
+        )
+    lines = [f"{k}: {v}" for k, v in run.report.summary]
+    sys.stdout.write("".join(f"{line}\n" for line in lines) + "".join(f"wrote {p}\n" for p in written))
+
+
+def _camera(args) -> int:
+    from ..acquire.calibrate import calibrate_camera_folder
+
+    pattern = _pattern(args)
+    _check_outputs(args)
+    run = calibrate_camera_folder(
+        args.images,
+        pattern,
+        n_dist=args.n_dist,
+        fix_aspect_ratio=args.fix_aspect_ratio,
+        fix_principal_point=args.fix_principal_point,
+        progress=_progress(args, "detecting"),
+    )
+    _write(args, run)
+    return 0
+
+
+def _pivot(args) -> int:
+    import numpy as np
+
+    from ..acquire.calibrate import calibrate_pivot_poses, load_tool_poses
+
+    _check_outputs(args)
+    poses = load_tool_poses(session=args.session, poses=args.poses, tool=args.tool, dev=args.dev)
+    run = calibrate_pivot_poses(
+        poses,
+        args.method,
+        rng=np.random.default_rng(args.seed),
+        sigma_trans_mm=args.sigma_trans_mm,
+        sigma_rot_rad=args.sigma_rot_rad,
+    )
+    _write(args, run)
+    return 0
+
+
+def _outputs(p) -> None:
+    from ..io.calibration_files import FORMATS
+
+    p.add_argument(
+        "--out", required=True, metavar="FILE", help="calibration file to write (replaced atomically)"
+    )
+    p.add_argument("--format", choices=FORMATS, help="format of --out (default: from its suffix)")
+    p.add_argument("--report", metavar="FILE", help="report: x.html (with x.png beside it) or x.png")
+    p.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+
+
+def _add_camera(sub) -> None:
+    cam = sub.add_parser(
+        "camera",
+        help="Zhang's camera calibration from a folder of chessboard or ChArUco images",
+        description="Calibrate a camera's intrinsics and distortion (Zhang 2000, OpenCV's model) from a "
+        "folder of images of a chessboard or ChArUco board.",
+        epilog=_CAMERA_EXAMPLES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    cam.add_argument("--images", required=True, metavar="DIR", help="folder of the calibration images")
+    kind = cam.add_mutually_exclusive_group(required=True)
+    kind.add_argument("--chessboard", metavar="COLSxROWS", help="chessboard of COLS x ROWS inner corners")
+    kind.add_argument("--charuco", metavar="SXxSY", help="ChArUco board of SX x SY squares")
+    cam.add_argument("--square-mm", type=float, metavar="MM", help="side of a square (mm)")
+    cam.add_argument("--marker-mm", type=float, metavar="MM", help="ChArUco: side of a marker (mm)")
+    cam.add_argument(
+        "--dictionary", default="DICT_4X4_1000", help="ChArUco: ArUco dictionary (DICT_4X4_1000)"
+    )
+    cam.add_argument(
+        "--n-dist", type=int, choices=(0, 4, 5, 8), default=5, help="distortion coefficients (5)"
+    )
+    cam.add_argument("--fix-aspect-ratio", action="store_true", help="fx = fy")
+    cam.add_argument("--fix-principal-point", action="store_true", help="principal point at the image centre")
+    _outputs(cam)
+    cam.set_defaults(func=_camera)
+
+
+def _add_pivot(sub) -> None:
+    from ..solvers.pivot import PIVOT_METHODS
+
+    piv = sub.add_parser(
+        "pivot",
+        help="pivot calibration of a tracked tool's tip, from a session or a pose file",
+        description="Find a tracked tool's tip from its poses while it pivots about the tip (Yaniv 2015).",
+        epilog=_PIVOT_EXAMPLES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    src = piv.add_mutually_exclusive_group(required=True)
+    src.add_argument("--session", metavar="DIR", help="a session recorded by 'endolab record'")
+    src.add_argument("--poses", metavar="FILE", help="NDI-style .csv, PLUS .seq.mha or a folder of 4x4 files")
+    piv.add_argument("--tool", metavar="NAME", help="the tool (needed when several were tracked)")
+    piv.add_argument("--dev", default="ndi0", help="session: the tracker (ndi0)")
+    piv.add_argument("--method", choices=PIVOT_METHODS, default="algebraic", help="solver (algebraic)")
+    piv.add_argument("--seed", type=int, default=0, help="ransac: random seed (0)")
+    piv.add_argument(
+        "--sigma-trans-mm", type=float, default=0.25, help="tracker noise for the bound (0.25 mm)"
+    )
+    piv.add_argument(
+        "--sigma-rot-rad", type=float, default=0.005, help="tracker noise for the bound (0.005 rad)"
+    )
+    _outputs(piv)
+    piv.set_defaults(func=_pivot)
+
+
+def add_calibrate_commands(sub) -> None:
+    """Add ``calibrate camera|pivot`` to the sub-command parsers ``sub``."""
+    cal = sub.add_parser(
+        "calibrate",
+        help="calibrate a camera or a tracked tool; write a calibration file and a report",
+        description="Calibrate from recorded data. Each procedure writes a calibration file (format from "
+        "the suffix) and, with --report, a PNG/HTML report: residuals per view, coverage, the Cramer-Rao "
+        "bound of the achieved design, outliers.",
+        epilog="Run 'endolab calibrate PROCEDURE --help' for its options and examples.",
+    )
+    cal.set_defaults(func=lambda _args: (cal.print_help(sys.stderr), 2)[1])
+    procs = cal.add_subparsers(dest="calibrate_action", metavar="PROCEDURE")
+    _add_camera(procs)
+    _add_pivot(procs)

@@ -163,7 +163,7 @@ def test_camera_bad_inputs_are_one_line_with_their_status_and_leave_nothing(tmp_
 
 
 def test_help_shows_an_example_per_procedure(capsys):
-    for proc in ("camera", "pivot"):
+    for proc in ("camera", "pivot", "hand-eye"):
         with pytest.raises(SystemExit):
             main(["calibrate", proc, "--help"])
         assert f"endolab calibrate {proc} --" in capsys.readouterr().out
@@ -278,3 +278,37 @@ def test_pivot_bad_inputs_are_one_line_with_their_status_and_leave_nothing(tmp_p
     assert main([*base, "--session", str(tmp_path)]) == EXIT["input"]
     _one_error_line(capsys, "not an endolab session")
     assert not out.exists() and not list(tmp_path.glob(".*tmp"))
+
+
+# ---- hand-eye --------------------------------------------------------------------------------------
+
+
+def test_hand_eye_from_pose_files_matches_opencv_tsai(tmp_path, capsys):
+    from endolab.io.datasets import load_niftk_handeye
+
+    d = data_dir() / "mphy0026_niftk_handeye" / "2018.03.14_15-04-12-628"
+    out = tmp_path / "he.json"
+    argv = ["calibrate", "hand-eye", "--scope-poses", str(d / "calib.tracking.*.4x4")]
+    argv += ["--camera-poses", str(d / "calib.left.camera.*.4x4"), "--out", str(out), "--quiet"]
+    assert main(argv) == 0, capsys.readouterr().err
+    assert "Cramer-Rao bound" in capsys.readouterr().out
+    data = load_niftk_handeye(0)
+    A, C = data.T_tracker_scope, data.T_cam_grid
+    R, t = cv2.calibrateHandEye(
+        A[:, :3, :3], A[:, :3, 3], C[:, :3, :3], C[:, :3, 3], method=cv2.CALIB_HAND_EYE_TSAI
+    )
+    X = read_calibration(out).transforms["T_scope_cam"]
+    assert se3.rot_err_deg(X, se3.from_R_t(R, t.ravel(), check=False)) < 0.05
+    np.testing.assert_allclose(X[:3, 3], t.ravel(), atol=0.5)
+    # NifTK's own Tsai result, saved with the data, is 8.5 mm away on these four views (its pairs differ)
+    assert np.linalg.norm(X[:3, 3] - data.saved["T_scope_cam/tsai"][:3, 3]) < 10.0
+
+
+def test_hand_eye_bad_inputs(tmp_path, capsys):
+    d = data_dir() / "mphy0026_niftk_handeye" / "2018.03.14_15-04-12-628"
+    out = tmp_path / "he.json"
+    argv = ["calibrate", "hand-eye", "--scope-poses", str(d / "calib.tracking.[012].4x4")]
+    argv += ["--camera-poses", str(d / "calib.left.camera.*.4x4"), "--out", str(out), "--quiet"]
+    assert main(argv) == EXIT["input"]
+    _one_error_line(capsys, "3 scope poses but 4 camera poses")
+    assert not out.exists()

@@ -15,6 +15,8 @@ camera     :func:`detect_folder` (chessboard, ChArUco)  :func:`.camera_calib.cal
                                                         predicted SD of the intrinsics
 pivot      :func:`load_tool_poses`                      :func:`.pivot.solve_pivot`;
                                                         :func:`.bounds_points.crlb_pivot`
+hand-eye   scope poses and camera (pattern) poses,      :func:`.handeye.solve_hand_eye` (AX = XB);
+           paired by order (:func:`load_tool_poses`)    :func:`.bounds.hand_eye_bound`
 =========  ===========================================  ===================================================
 
 Outliers: a view (or pose) is flagged when its residual exceeds :data:`OUTLIER_FACTOR` times the
@@ -40,6 +42,7 @@ __all__ = [
     "calibrate_camera_folder",
     "load_tool_poses",
     "calibrate_pivot_poses",
+    "calibrate_hand_eye_poses",
 ]
 
 #: A view whose residual exceeds this many times the median is flagged as an outlier.
@@ -439,15 +442,19 @@ def calibrate_pivot_poses(
     return CalibrationRun(record, result, report, bound)
 
 
-def _pivot_report(result, poses, T, idx, res, out, bound) -> CalibrationReport:
-    d = T[:, :3, 3] - result.p_tracker_pivot
-    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+def _cone_deg(d: np.ndarray) -> np.ndarray:
+    """Directions ``d`` (N, 3) as two angles (deg) about their mean direction: the cone they sweep."""
+    d = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
     mean = d.mean(axis=0)
     mean /= np.linalg.norm(mean)
     e1 = np.cross(mean, [1.0, 0.0, 0.0] if abs(mean[0]) < 0.9 else [0.0, 1.0, 0.0])
     e1 /= np.linalg.norm(e1)
     e2 = np.cross(mean, e1)
-    cone = np.degrees(np.arctan2(np.stack([d @ e1, d @ e2], axis=1), (d @ mean)[:, None]))
+    return np.degrees(np.arctan2(np.stack([d @ e1, d @ e2], axis=1), (d @ mean)[:, None]))
+
+
+def _pivot_report(result, poses, T, idx, res, out, bound) -> CalibrationReport:
+    cone = _cone_deg(T[:, :3, 3] - result.p_tracker_pivot)
     p, q = result.p_tool_tip, result.p_tracker_pivot
     spread = result.rotation_spread_deg
     t_s = np.asarray(poses.t_s, float)[idx]
@@ -486,3 +493,116 @@ def _pivot_report(result, poses, T, idx, res, out, bound) -> CalibrationReport:
         columns=("pose", "time (s)", "residual (mm)", "flag"),
         rows=rows,
     )
+
+
+# ---- hand-eye ------------------------------------------------------------------------------------
+
+
+def calibrate_hand_eye_poses(
+    scope,
+    camera,
+    method: str = "tsai",
+    *,
+    tracker_sigma: tuple[float, float] = (0.25, 0.005),
+    camera_sigma: tuple[float, float] = (0.5, 0.005),
+) -> CalibrationRun:
+    """Hand-eye calibration (AX = XB, moving the scope) from paired scope and camera poses.
+
+    Parameters
+    ----------
+    scope : endolab.io.calibration_inputs.ToolPoses
+        ``T_tracker_scope`` per view.
+    camera : endolab.io.calibration_inputs.ToolPoses
+        ``T_cam_grid`` per view (the pattern's pose in the camera, e.g. from ``solvePnP``), in the
+        same order.
+    method : str
+        A closed form of :data:`endolab.solvers.handeye.HAND_EYE_METHODS`.
+    tracker_sigma, camera_sigma : (float, float)
+        Noise ``(translation mm, rotation rad)`` of the scope and camera poses, for the Cramér-Rao
+        bound (and the solver's outlier test).
+
+    Raises
+    ------
+    InputError
+        Different numbers of poses, fewer than 3 tracked views.
+    DegenerateInputError
+        Rotations about one axis only, or pure translations.
+    """
+    from ..io.calibration_files import from_results
+    from ..solvers.bounds import hand_eye_bound
+    from ..solvers.handeye import solve_hand_eye
+    from ..solvers.handeye_model import PoseNoise
+
+    A, C = np.asarray(scope.T_tracker_tool, float), np.asarray(camera.T_tracker_tool, float)
+    if len(A) != len(C):
+        raise InputError(
+            f"{len(A)} scope poses but {len(C)} camera poses; hand-eye pairs them by order, so give one "
+            "of each per view"
+        )
+    ok = np.all(np.isfinite(A.reshape(len(A), -1)), axis=1) & np.all(
+        np.isfinite(C.reshape(len(C), -1)), axis=1
+    )
+    if ok.sum() < 3:
+        raise InputError(
+            f"{int(ok.sum())} views with both poses; hand-eye needs at least 3 (in practice 10-20)"
+        )
+    A, C, idx = A[ok], C[ok], np.flatnonzero(ok)
+    tn = PoseNoise(rot_sigma_rad=tracker_sigma[1], trans_sigma_mm=tracker_sigma[0])
+    cn = PoseNoise(rot_sigma_rad=camera_sigma[1], trans_sigma_mm=camera_sigma[0])
+    result = solve_hand_eye(A, C, method=method, tracker_noise=tn, camera_noise=cn, refine=False)
+    b = hand_eye_bound(A, result.T_scope_cam, result.T_tracker_grid, tracker_noise=tn, camera_noise=cn)
+    bound = {
+        "name": "Cramer-Rao bound of the recorded poses",
+        "tracker_sigma_mm_rad": list(map(float, tracker_sigma)),
+        "camera_sigma_mm_rad": list(map(float, camera_sigma)),
+        "rmse_T_scope_cam_rot_deg": b.X_rot_rmse_deg,
+        "rmse_T_scope_cam_trans_mm": b.X_trans_rmse_mm,
+    }
+    d = result.diagnostics
+    res = np.asarray(d.trans_residual_mm, float)
+    out = flag_outliers(res) | np.asarray(d.outlier_flags, bool)
+    extra = {
+        "procedure": "hand-eye",
+        "scope_tool": scope.tool,
+        "n_views": int(len(A)),
+        "n_outliers": int(out.sum()),
+    }
+    record = from_results(result, bound=bound, extra=extra)
+    X = result.T_scope_cam
+    axes = (A @ X)[:, :3, 2]  # the optical axis in the tracker frame, per view
+    summary = (
+        ("views", f"{len(A)} ({scope.tool} poses paired by order with camera poses)"),
+        ("method", f"{result.method} (closed form)"),
+        ("T_scope_cam translation", "(" + ", ".join(f"{v:.2f}" for v in X[:3, 3]) + ") mm"),
+        (
+            "RMS consistency residual",
+            f"{np.sqrt(np.mean(res**2)):.3f} mm, {np.sqrt(np.mean(np.square(d.rot_residual_deg))):.3f} deg",
+        ),
+        (
+            "Cramer-Rao bound (these poses)",
+            f"{b.X_rot_rmse_deg:.3f} deg, {b.X_trans_rmse_mm:.3f} mm RMS for tracker noise "
+            f"{tracker_sigma[0]:g} mm / {tracker_sigma[1]:g} rad, camera {camera_sigma[0]:g} mm / "
+            f"{camera_sigma[1]:g} rad",
+        ),
+        ("motion", f"largest rotation {d.max_rotation_deg:.1f} deg, axis spread {d.axis_spread_deg:.1f} deg"),
+        (f"outliers (> {OUTLIER_FACTOR:g} x median residual)", f"{int(out.sum())} of {len(A)} views"),
+    )
+    labels = tuple(str(int(i)) for i in idx)
+    rows = tuple(
+        (lab, f"{r:.3f}", f"{a:.3f}", "outlier" if o else "")
+        for lab, r, a, o in zip(labels, res, d.rot_residual_deg, out, strict=True)
+    )
+    report = CalibrationReport(
+        title=f"Hand-eye calibration: {len(A)} views, {result.method}",
+        summary=summary,
+        view_labels=labels,
+        residuals=res,
+        residual_label="consistency residual (mm)",
+        outliers=out,
+        coverage_kind="direction",
+        coverage_points=tuple(_cone_deg(axes)),
+        coverage_label="viewing direction about the mean (deg)",
+        columns=("view", "residual (mm)", "residual (deg)", "flag"),
+        rows=rows,
+    )
+    return CalibrationRun(record, result, report, bound)

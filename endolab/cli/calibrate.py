@@ -1,7 +1,8 @@
 """``endolab calibrate PROCEDURE``: calibrate from recorded data, write a calibration file and a report.
 
-Procedures: ``camera`` (Zhang, from a folder of chessboard or ChArUco images) and ``pivot`` (a tracked
-tool's tip, from a recorded session or a pose file). The computation is
+Procedures: ``camera`` (Zhang, from a folder of chessboard or ChArUco images), ``pivot`` (a tracked
+tool's tip, from a recorded session or a pose file) and ``hand-eye`` (AX = XB from scope and camera
+pose files). The computation is
 :mod:`endolab.acquire.calibrate`; the file is written through :mod:`endolab.io.calibration_files`
 (the format from ``--out``'s suffix or ``--format``), atomically, and only after the calibration
 succeeded; the outputs are checked before any work, so a bad ``--out`` fails at once. The report
@@ -35,6 +36,15 @@ _PIVOT_EXAMPLES = """examples:
 --poses reads an NDI-style .csv, a PLUS .seq.mha or a folder of 4x4 matrix text files. The file holds
 T_tool_tip (the tip in the tool frame, as PLUS's StylusTipToStylus) and T_tracker_pivot. The
 Cramer-Rao bound uses the tracker noise of --sigma-trans-mm and --sigma-rot-rad.
+"""
+
+_HANDEYE_EXAMPLES = """examples:
+  endolab calibrate hand-eye --scope-poses 'views/calib.tracking.*.4x4' \\
+      --camera-poses 'views/calib.left.camera.*.4x4' --out handeye.json --report handeye.html
+  endolab calibrate hand-eye --scope-poses scope.csv --tool scope --camera-poses T_cam_grid/ --out he.tfm
+AX = XB with the scope moving and the pattern still. --scope-poses: T_tracker_scope per view (NDI .csv,
+.seq.mha, a folder of 4x4 files or a glob of them); --camera-poses: T_cam_grid per view (the pattern in
+the camera), paired by order. Writes T_scope_cam (camera to scope marker) and T_tracker_grid.
 """
 
 
@@ -130,6 +140,46 @@ def _pivot(args) -> int:
     return 0
 
 
+def _hand_eye(args) -> int:
+    from ..acquire.calibrate import calibrate_hand_eye_poses, load_tool_poses
+
+    _check_outputs(args)
+    scope = load_tool_poses(poses=args.scope_poses, tool=args.tool)
+    camera = load_tool_poses(poses=args.camera_poses)
+    run = calibrate_hand_eye_poses(
+        scope,
+        camera,
+        args.method,
+        tracker_sigma=(args.sigma_trans_mm, args.sigma_rot_rad),
+        camera_sigma=(args.camera_sigma_trans_mm, args.camera_sigma_rot_rad),
+    )
+    _write(args, run)
+    return 0
+
+
+def _add_hand_eye(sub) -> None:
+    from ..solvers.handeye import HAND_EYE_METHODS
+
+    he = sub.add_parser(
+        "hand-eye",
+        help="hand-eye calibration (AX = XB, moving the scope) from scope and camera pose files",
+        description="Find T_scope_cam, the camera in the scope marker's frame, from the tracked scope's "
+        "poses and the pattern's pose in the camera at each view (Tsai & Lenz 1989 and the others).",
+        epilog=_HANDEYE_EXAMPLES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    he.add_argument("--scope-poses", required=True, metavar="PATH", help="T_tracker_scope per view")
+    he.add_argument("--tool", metavar="NAME", help="the scope's tool name in --scope-poses, if several")
+    he.add_argument("--camera-poses", required=True, metavar="PATH", help="T_cam_grid per view, same order")
+    he.add_argument("--method", choices=HAND_EYE_METHODS, default="tsai", help="closed form (tsai)")
+    he.add_argument("--sigma-trans-mm", type=float, default=0.25, help="tracker noise for the bound (0.25)")
+    he.add_argument("--sigma-rot-rad", type=float, default=0.005, help="tracker noise for the bound (0.005)")
+    he.add_argument("--camera-sigma-trans-mm", type=float, default=0.5, help="camera pose noise (0.5)")
+    he.add_argument("--camera-sigma-rot-rad", type=float, default=0.005, help="camera pose noise (0.005)")
+    _outputs(he)
+    he.set_defaults(func=_hand_eye)
+
+
 def _outputs(p) -> None:
     from ..io.calibration_files import FORMATS
 
@@ -196,7 +246,7 @@ def _add_pivot(sub) -> None:
 
 
 def add_calibrate_commands(sub) -> None:
-    """Add ``calibrate camera|pivot`` to the sub-command parsers ``sub``."""
+    """Add ``calibrate camera|pivot|hand-eye`` to the sub-command parsers ``sub``."""
     cal = sub.add_parser(
         "calibrate",
         help="calibrate a camera or a tracked tool; write a calibration file and a report",
@@ -209,3 +259,4 @@ def add_calibrate_commands(sub) -> None:
     procs = cal.add_subparsers(dest="calibrate_action", metavar="PROCEDURE")
     _add_camera(procs)
     _add_pivot(procs)
+    _add_hand_eye(procs)

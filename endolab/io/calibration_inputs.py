@@ -4,7 +4,8 @@ Images: every file in the folder (not its sub-folders) whose suffix is in :data:
 natural name order (``img2`` before ``img10``). Poses of one tool, mm, ``T_tracker_tool``:
 
 * a folder of text files, each a 4x4 matrix (whitespace separated; a NifTK/SciKit-Surgery
-  ``*.txt``/``*.4x4`` file, as ``data/mphy0026_pivot`` ships), in natural name order;
+  ``*.txt``/``*.4x4`` file, as ``data/mphy0026_pivot`` ships), in natural name order; or those of
+  its files a glob pattern names (``folder/calib.tracking.*.4x4``);
 * an NDI-style CSV (:func:`endolab.io.seqfile.read_ndi_csv`);
 * a PLUS sequence file ``.seq.mha`` (:func:`endolab.io.seqfile.read_seq_mha`).
 
@@ -130,10 +131,9 @@ def _pick_tool(tools: list[str], tool: str | None, path: Path) -> str:
     return tool
 
 
-def _read_folder(folder: Path) -> ToolPoses:
-    files = sorted(
-        (p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in POSE_SUFFIXES), key=_natural_key
-    )
+def _read_folder(folder: Path, glob: str | None = None) -> ToolPoses:
+    found = folder.glob(glob) if glob else folder.iterdir()
+    files = sorted((p for p in found if p.is_file() and p.suffix.lower() in POSE_SUFFIXES), key=_natural_key)
     if not files:
         raise InputError(
             f"{folder} holds no pose files ({', '.join(POSE_SUFFIXES)} files of a 4x4 matrix each); pass a "
@@ -210,6 +210,8 @@ def read_tool_poses(path, tool: str | None = None) -> ToolPoses:
     path = Path(path)
     if path.is_dir():
         return _read_folder(path)
+    if any(c in path.name for c in "*?[") and path.parent.is_dir():
+        return _read_folder(path.parent, path.name)
     if not path.exists():
         raise InputError(
             f"{path} does not exist; pass --poses FILE (.csv, .seq.mha) or a folder of 4x4 files"

@@ -300,7 +300,7 @@ def test_hand_eye_from_pose_files_matches_opencv_tsai(tmp_path, capsys):
     X = read_calibration(out).transforms["T_scope_cam"]
     assert se3.rot_err_deg(X, se3.from_R_t(R, t.ravel(), check=False)) < 0.05
     np.testing.assert_allclose(X[:3, 3], t.ravel(), atol=0.5)
-    # NifTK's own Tsai result, saved with the data, is 8.5 mm away on these four views (its pairs differ)
+    # NifTK's own Tsai result, saved with the data, is 8.5 mm away on these four views
     assert np.linalg.norm(X[:3, 3] - data.saved["T_scope_cam/tsai"][:3, 3]) < 10.0
 
 

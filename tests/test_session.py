@@ -860,7 +860,7 @@ def test_cli_verify_and_replay_say_how_it_ended_and_what_is_damaged(tmp_path, ca
     lines = capsys.readouterr().out.splitlines()
     damaged = [ln for ln in lines if ln.startswith("damaged: ")]
     assert len(damaged) == 5 and lines[-1] == "5 problems: the session is damaged"
-    assert f"damaged: {POSES}: line 23: poll 11 has 1 of its 2 lines" in damaged  # the one cut short
+    assert f"damaged: {POSES}: line 23 starts poll 11, which has 1 of its 2 lines" in damaged  # cut short
     assert main(["replay", str(s), "--quiet"]) == 5  # data
     assert "is damaged: tracker/ndi0.poses.jsonl" in capsys.readouterr().err
     assert main(["replay", str(s), "--quiet", "--readable"]) == 0
@@ -869,3 +869,15 @@ def test_cli_verify_and_replay_say_how_it_ended_and_what_is_damaged(tmp_path, ca
     unfinished = _recorded(tmp_path, "u", close=False)
     assert main(["replay", str(unfinished), "--quiet"]) == 0
     assert capsys.readouterr().out.startswith(f"session {unfinished}: unfinished: the recorder was killed")
+
+
+def test_a_line_whose_poll_size_was_changed_is_named(tmp_path):
+    """make fuzz found it: the problem named the poll's first line, not the line that was changed."""
+    s = _recorded(tmp_path, close=False, video=False)
+    lines = (s / POSES).read_bytes().split(b"\n")
+    rec = json.loads(lines[5])  # the second line of poll 2
+    rec["poll_size"] = 1
+    lines[5] = json.dumps(rec).encode()
+    (s / POSES).write_bytes(b"\n".join(lines))
+    with pytest.raises(DataError, match=f"{POSES}: line 6 says its poll 2 has 1 lines; the poll has 2"):
+        Session(s).tracker_frames()

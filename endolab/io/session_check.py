@@ -274,11 +274,7 @@ def poll_groups(read: JsonlRead, name: str, *, damaged: bool, crashed: bool) -> 
         if sizes == {None} or sizes == {len(g)}:
             whole.append(g)
         elif not (crashed and gi == len(groups) - 1):  # a crash cuts only the last poll
-            first = recs[g[0]]
-            problems.append(
-                f"{name}: line {read.line_numbers[g[0]]}: poll {first['seq']} has {len(g)} of its "
-                f"{max(s for s in sizes if s is not None)} lines"
-            )
+            problems.append(_poll_problem(name, [read.line_numbers[k] for k in g], [recs[k] for k in g]))
     groups = whole
     sized = all(recs[g[0]].get("poll_size") is not None for g in groups)
     if damaged:
@@ -289,6 +285,21 @@ def poll_groups(read: JsonlRead, name: str, *, damaged: bool, crashed: bool) -> 
     if not sized and (crashed or damaged) and len(groups) > 1 and len(groups[-1]) < len(groups[-2]):
         groups.pop()
     return groups, problems
+
+
+def _poll_problem(name: str, lines: list[int], recs: list[dict]) -> str:
+    """The problem of a poll that is not whole (its ``lines`` and records): a line whose ``poll_size``
+    disagrees with the poll's other lines and its length is named; otherwise lines were lost or added."""
+    n, seq = len(recs), recs[0]["seq"]
+    said = [r.get("poll_size") for r in recs]
+    odd = [line for line, x in zip(lines, said, strict=True) if x != n]
+    if len(odd) < n:  # some lines agree with the poll's length: the others were changed
+        x = said[lines.index(odd[0])]
+        return f"{name}: line {odd[0]} says its poll {seq} has {_short(x)} lines; the poll has {n}"
+    m = max(x for x in said if isinstance(x, int))
+    if n > m:
+        return f"{name}: line {lines[0]} starts poll {seq}, which has {n} lines, not the {m} they say"
+    return f"{name}: line {lines[0]} starts poll {seq}, which has {n} of its {m} lines"
 
 
 def _drop_groups_beside(groups: list[list[int]], line_numbers: list[int], bad_lines: list[int]) -> list:

@@ -423,7 +423,7 @@ def test_capture_video_source_reads_a_file_with_timestamps(tmp_path):
     assert len(frames) == 5 and frames[0].image.shape == (48, 64, 3)
     assert all(b.t_grab_ns > a.t_grab_ns for a, b in zip(frames, frames[1:], strict=False))
     assert abs(int(frames[3].image[0, 0, 0]) - 120) <= 4
-    with pytest.raises(DeviceError, match="cannot open video source"):
+    with pytest.raises(DeviceError, match="cannot open camera .*nope.avi: no such file"):
         CaptureVideoSource(str(tmp_path / "nope.avi")).start()
 
 

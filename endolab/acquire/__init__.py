@@ -7,12 +7,22 @@ ReplayTrackerSource(session, mode="asfast"|"realtime", speed=1.0),
 recorded_frames(session, dev) -> {seq: frame}
 VideoSource, VideoFrame, CaptureVideoSource(index|file|url), SimulatedVideoSource(render, fps),
 ReplayVideoSource(session, cam)
+SplitVideoSource(inner, "side-by-side"|"top-bottom"), StereoVideoSource(left, right): stereo video
 record_session(root, tracker, video=None, duration_s=..., progress=...) -> Path
+measure_alignment(session) -> AlignmentReport (per-stream rate/jitter, nearest-frame offsets)
 align_poses_to_frames(t_pose_s, T_pose, t_frame_s, max_gap_s=...) -> AlignedPoses
 export_session_seq_mha(session, path, cam=None)
 """
 
-from .align import AlignedPoses, align_poses_to_frames, export_session_seq_mha
+from .align import (
+    AlignedPoses,
+    AlignmentReport,
+    StreamTiming,
+    align_poses_to_frames,
+    export_session_seq_mha,
+    measure_alignment,
+    nearest_offsets,
+)
 from .record import RecordingSummary, record_session
 from .sources import (
     EmulatedTrackerSource,
@@ -21,6 +31,7 @@ from .sources import (
     TrackerSource,
     recorded_frames,
 )
+from .stereo import SplitVideoSource, StereoVideoSource, split_frame
 from .video import CaptureVideoSource, ReplayVideoSource, SimulatedVideoSource, VideoFrame, VideoSource
 
 __all__ = [
@@ -34,6 +45,13 @@ __all__ = [
     "CaptureVideoSource",
     "SimulatedVideoSource",
     "ReplayVideoSource",
+    "SplitVideoSource",
+    "StereoVideoSource",
+    "split_frame",
+    "measure_alignment",
+    "AlignmentReport",
+    "StreamTiming",
+    "nearest_offsets",
     "record_session",
     "RecordingSummary",
     "align_poses_to_frames",

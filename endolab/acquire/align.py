@@ -18,7 +18,15 @@ from ..io.seqfile import write_seq_mha
 from ..io.session import Session
 from ..se3 import interpolate_poses
 
-__all__ = ["AlignedPoses", "align_poses_to_frames", "export_session_seq_mha"]
+__all__ = [
+    "AlignedPoses",
+    "align_poses_to_frames",
+    "export_session_seq_mha",
+    "StreamTiming",
+    "AlignmentReport",
+    "nearest_offsets",
+    "measure_alignment",
+]
 
 
 @dataclass(frozen=True)
@@ -135,3 +143,150 @@ def export_session_seq_mha(
         images=images,
         compress=compress,
     )
+
+
+@dataclass(frozen=True)
+class StreamTiming:
+    """The timing of one recorded stream (a camera or the tracker), on the host's monotonic clock.
+
+    Attributes
+    ----------
+    name : str
+    n : int
+        Samples (frames or polls).
+    rate_hz : float
+        1 / median interval (Hz); NaN with fewer than two samples.
+    jitter_ms : float
+        Standard deviation of the intervals (ms).
+    max_interval_ms : float
+        Longest interval (ms): a stall or a dropped frame shows here.
+    """
+
+    name: str
+    n: int
+    rate_hz: float
+    jitter_ms: float
+    max_interval_ms: float
+
+
+@dataclass(frozen=True)
+class AlignmentReport:
+    """How well the streams of a session line up in time.
+
+    Attributes
+    ----------
+    streams : list of StreamTiming
+        The tracker first, then each camera.
+    offsets : dict
+        ``{(a, b): {"n", "median_ms", "median_abs_ms", "max_abs_ms"}}``: for each frame of stream
+        ``b``, its time minus that of the nearest sample of ``a`` (ms). Pairs: each camera against the
+        tracker, and each further camera against the first (a stereo pair: left, right).
+    """
+
+    streams: list
+    offsets: dict
+
+    def lines(self) -> list[str]:
+        """The report as text, one line per stream and per pair."""
+        out = [
+            f"{s.name:<10} {s.n:>7} samples  {s.rate_hz:7.2f} Hz  jitter {s.jitter_ms:6.2f} ms  "
+            f"longest gap {s.max_interval_ms:7.1f} ms"
+            for s in self.streams
+        ]
+        for (a, b), o in self.offsets.items():
+            out.append(
+                f"{b} - nearest {a}: median {o['median_ms']:+.2f} ms, |median| {o['median_abs_ms']:.2f} ms, "
+                f"max |offset| {o['max_abs_ms']:.2f} ms over {o['n']} frames"
+            )
+        return out
+
+
+def _timing(name: str, t_s: np.ndarray) -> StreamTiming:
+    d = np.diff(t_s) * 1e3
+    if len(d) == 0:
+        return StreamTiming(name, len(t_s), float("nan"), float("nan"), float("nan"))
+    med = float(np.median(d))
+    return StreamTiming(
+        name, len(t_s), 1e3 / med if med > 0 else float("inf"), float(np.std(d)), float(d.max())
+    )
+
+
+def nearest_offsets(t_ref_s, t_s) -> np.ndarray:
+    """For each time of ``t_s``, its distance to the nearest time of ``t_ref_s``.
+
+    Parameters
+    ----------
+    t_ref_s : array_like, shape (N,)
+        Increasing reference times (s), N >= 1.
+    t_s : array_like, shape (M,)
+        Times (s) on the same clock.
+
+    Returns
+    -------
+    numpy.ndarray, shape (M,)
+        ``t_s - t_ref_s[nearest]`` (s), signed.
+    """
+    ref = as_float_array(t_ref_s, "t_ref_s", (None,))
+    t = as_float_array(t_s, "t_s", (None,))
+    if len(ref) == 0:
+        raise InputError("t_ref_s is empty: nothing to measure offsets against")
+    j = np.clip(np.searchsorted(ref, t), 1, max(len(ref) - 1, 1))
+    lo, hi = ref[j - 1], ref[np.minimum(j, len(ref) - 1)]
+    return np.where(np.abs(t - lo) <= np.abs(t - hi), t - lo, t - hi)
+
+
+def measure_alignment(session, *, dev: str = "ndi0", cams=None) -> AlignmentReport:
+    """Measure the timestamp alignment of a recorded session's cameras and tracker.
+
+    Times are the host's: a camera frame's ``t_grab_ns`` (when ``grab()`` returned), a tracker poll's
+    ``t_rx_ns`` (when its reply arrived). Polls that only repeated their previous frame are left out.
+
+    Parameters
+    ----------
+    session : Session or str or Path
+    dev : str
+        The tracker (its polls are the reference of each camera); a session without it is measured
+        between its cameras only.
+    cams : sequence of str, optional
+        Cameras to measure (default: all of the session's).
+
+    Returns
+    -------
+    AlignmentReport
+
+    Raises
+    ------
+    InputError
+        A camera named is not in the session, or there are fewer than two streams with samples.
+    """
+    s = session if isinstance(session, Session) else Session(session)
+    cams = list(s.cameras if cams is None else cams)
+    for cam in cams:
+        if cam not in s.cameras:
+            raise InputError(
+                f"cam {cam!r} is not a camera of {s.path}; its cameras are {s.cameras or 'none'}"
+            )
+    times = {}
+    if dev in s.trackers:
+        frames = [f for f in s.tracker_frames(dev) if not (len(f) and f.dup.all())]
+        times[dev] = np.array([f.t_rx_ns for f in frames], float) * 1e-9
+    for cam in cams:
+        times[cam] = np.array([e.t_grab_ns for e in s.video_index(cam)], float) * 1e-9
+    times = {k: v for k, v in times.items() if len(v)}
+    if len(times) < 2:
+        raise InputError(
+            f"{s.path} has fewer than two streams with samples ({sorted(times)}): nothing to align"
+        )
+    pairs = [(dev, c) for c in cams if dev in times and c in times]
+    present = [c for c in cams if c in times]
+    pairs += [(present[0], c) for c in present[1:]]
+    offsets = {}
+    for a, b in pairs:
+        d = nearest_offsets(times[a], times[b]) * 1e3
+        offsets[(a, b)] = {
+            "n": len(d),
+            "median_ms": float(np.median(d)),
+            "median_abs_ms": float(np.median(np.abs(d))),
+            "max_abs_ms": float(np.abs(d).max()),
+        }
+    return AlignmentReport([_timing(k, v) for k, v in times.items()], offsets)

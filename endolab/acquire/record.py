@@ -26,7 +26,8 @@ CLOCK_INTERVAL_S = 1.0
 
 @dataclass(frozen=True)
 class RecordingSummary:
-    """What a recording wrote: folder, polls, video frames, seconds, duplicates, how it stopped."""
+    """What a recording wrote: folder, polls, video frames (per camera: a stereo pair counts once),
+    seconds, duplicates, how it stopped."""
 
     path: Path
     n_polls: int
@@ -40,13 +41,14 @@ def _video_loop(video, rec: Recorder, lock: threading.Lock, stop: threading.Even
     try:
         while not stop.is_set():
             try:
-                f = video.read()
+                views = video.read_views()
             except EndOfStream:
                 return
             with lock:
-                rec.write_video_frame(
-                    video.cam, f.image, t_grab_ns=f.t_grab_ns, t_retrieve_ns=f.t_retrieve_ns
-                )
+                for f in views:  # one view per camera; a stereo source's two views are one frame
+                    rec.write_video_frame(
+                        f.cam, f.image, t_grab_ns=f.t_grab_ns, t_retrieve_ns=f.t_retrieve_ns
+                    )
             counts["video"] += 1
     except Exception as exc:  # noqa: BLE001 -- reported to the main thread through counts
         counts["video_error"] = exc
@@ -76,6 +78,8 @@ def record_session(
     tracker : TrackerSource
         Started or not (it is started here if needed and stopped at the end).
     video : VideoSource, optional
+        Every view of :meth:`~endolab.acquire.VideoSource.read_views` is recorded as its own camera
+        (a stereo source: two cameras, e.g. ``left`` and ``right``).
     duration_s : float, optional
         Wall-clock length of the recording (s).
     n_polls : int, optional
@@ -209,7 +213,8 @@ def _start(tracker, video, rec: Recorder, wire_file: str | None = None) -> None:
     rec.add_tracker(tracker.dev, **tracker.describe(), rom_sha256=roms, **extra)
     if video is not None:
         video.start()
-        rec.add_camera(video.cam, **video.describe())
+        for cam in video.cams:
+            rec.add_camera(cam, **video.describe_cam(cam))
 
 
 def _poll_loop(

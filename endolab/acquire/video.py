@@ -16,7 +16,7 @@ import numpy as np
 from ..errors import InputError
 from ..io.session import Session
 from ..io.tracking import EndOfStream
-from ..io.video import Capture
+from ..io.video import Capture, backend_code, check_capture_options
 from ._stream import Stream
 
 __all__ = [
@@ -60,27 +60,91 @@ class VideoSource(Stream, ABC):
     def describe(self) -> dict:
         return {"kind": "video", "source": type(self).__name__}
 
+    @property
+    def cams(self) -> tuple[str, ...]:
+        """The camera names :meth:`read_views` returns frames of, in order (one: ``(cam,)``)."""
+        return (self.cam,)
+
+    def read_views(self) -> tuple[VideoFrame, ...]:
+        """One frame per camera of :attr:`cams` (a stereo source: left and right); default ``(read(),)``."""
+        return (self.read(),)
+
+    def describe_cam(self, cam: str) -> dict:
+        """The manifest entry of camera ``cam`` (one of :attr:`cams`); default :meth:`describe`."""
+        return self.describe()
+
     def _next(self):
         return self.read()
 
 
 class CaptureVideoSource(VideoSource):
-    """``cv2.VideoCapture`` of a device index, file or URL (options: :class:`~endolab.io.video.Capture`)."""
+    """``cv2.VideoCapture`` of a device index, file or URL: a real camera (or a file read as one).
 
-    def __init__(self, source, *, cam: str = "cam0", **capture_options):
-        self.source, self.cam, self.options = source, cam, capture_options
+    Parameters
+    ----------
+    source : int or str
+        Device index, file path or URL.
+    cam : str
+        Camera name in the session.
+    backend : str or int, optional
+        ``"v4l2"``, ``"ffmpeg"``, ``"any"`` ... (:data:`~endolab.io.video.BACKENDS`) or ``cv2.CAP_*``.
+    width, height : int, optional
+        Requested frame size (px).
+    fps : float, optional
+        Requested frame rate (Hz).
+    fourcc : str, optional
+        Requested pixel format (``"MJPG"``, ``"YUYV"`` ...).
+
+    The options are checked here (an :class:`~endolab.errors.InputError` names the bad one) before
+    anything is opened; :meth:`describe` reports what the device granted once started.
+    """
+
+    def __init__(
+        self,
+        source,
+        *,
+        cam: str = "cam0",
+        backend=None,
+        width: int | None = None,
+        height: int | None = None,
+        fps: float | None = None,
+        fourcc: str | None = None,
+    ):
+        check_capture_options(width, height, fps, fourcc)
+        backend_code(backend)
+        self.source, self.cam = source, cam
+        self.options = {"backend": backend, "width": width, "height": height, "fps": fps, "fourcc": fourcc}
         self.capture: Capture | None = None
         self._n = 0
+        self._t_grab: int | None = None
 
     def start(self) -> None:
-        self.capture = Capture(self.source, **self.options)
+        if self.capture is None:
+            self.capture = Capture(self.source, **self.options)
+            self._n = 0
 
-    def read(self) -> VideoFrame:
+    def _started(self) -> Capture:
         if self.capture is None:
             raise InputError("the video source is not started; use it in a 'with' block or call start()")
-        image, t_grab, t_ret, _ = self.capture.read()
+        return self.capture
+
+    def grab(self) -> int:
+        """Grab the next frame without decoding it; returns its ``t_grab_ns`` (host monotonic ns)."""
+        self._t_grab = self._started().grab()
+        return self._t_grab
+
+    def retrieve(self) -> VideoFrame:
+        """Decode the frame :meth:`grab` took."""
+        if self._t_grab is None:
+            raise InputError("retrieve() needs a grab() first")
+        image, t_ret, _ = self._started().retrieve()
+        t_grab, self._t_grab = self._t_grab, None
         self._n += 1
         return VideoFrame(self.cam, self._n - 1, image, t_grab, t_ret)
+
+    def read(self) -> VideoFrame:
+        self.grab()
+        return self.retrieve()
 
     def stop(self) -> None:
         if self.capture is not None:

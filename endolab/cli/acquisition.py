@@ -6,6 +6,7 @@ import argparse
 import sys
 
 from ..errors import InputError
+from ..io.video import BACKENDS
 
 __all__ = ["add_acquisition_commands", "positive_float", "positive_int"]
 
@@ -30,6 +31,13 @@ def positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be a whole number >= 1; got {text!r}")
     return value
+
+
+def _fourcc(text: str) -> str:
+    """An argparse type: a pixel format of four ASCII characters (``MJPG``, ``YUYV``)."""
+    if len(text) != 4 or not text.isascii() or not text.isprintable():
+        raise argparse.ArgumentTypeError(f"must be four characters such as MJPG or YUYV; got {text!r}")
+    return text
 
 
 def _devices(args) -> int:
@@ -85,6 +93,29 @@ def _tracker_source(args):
     return LiveTrackerSource(args.url, tools, baud=args.baud)
 
 
+def _capture_source(args):
+    """The camera of ``record --video``: one device, split in software with ``--stereo``, or two."""
+    from ..acquire import CaptureVideoSource, SplitVideoSource, StereoVideoSource
+
+    opts = {
+        "backend": args.backend,
+        "width": args.width,
+        "height": args.height,
+        "fps": args.fps,
+        "fourcc": args.fourcc,
+    }
+    if args.video_right is not None:
+        if args.stereo:
+            raise InputError("--video-right is a second device: drop --stereo (which splits one frame)")
+        return StereoVideoSource(
+            CaptureVideoSource(args.video, cam="left", **opts),
+            CaptureVideoSource(args.video_right, cam="right", **opts),
+        )
+    if args.stereo:
+        return SplitVideoSource(CaptureVideoSource(args.video, **opts), args.stereo)
+    return CaptureVideoSource(args.video, **opts)
+
+
 def _interrupt(*_):
     raise KeyboardInterrupt
 
@@ -92,16 +123,16 @@ def _interrupt(*_):
 def _record(args) -> int:
     import signal
 
-    from ..acquire import CaptureVideoSource, SimulatedVideoSource, record_session
+    from ..acquire import SimulatedVideoSource, record_session
 
     signal.signal(signal.SIGINT, signal.default_int_handler)  # even when started with SIGINT ignored
     signal.signal(signal.SIGTERM, _interrupt)  # SIGTERM stops as cleanly as Ctrl-C
 
     video = None
     if args.video is not None:
-        video = CaptureVideoSource(args.video)
+        video = _capture_source(args)
     elif args.simulate_video:
-        video = SimulatedVideoSource(fps=args.fps)
+        video = SimulatedVideoSource(fps=args.fps or 30.0)
     summary = record_session(
         args.out,
         _tracker_source(args),
@@ -119,7 +150,17 @@ def _record(args) -> int:
     )
     if args.wire:
         sys.stdout.write(f"wire transcript {summary.path / 'tracker' / 'ndi0.wire.jsonl'}\n")
+    if video is not None and summary.n_video_frames:
+        _alignment(summary.path)
     return 0
+
+
+def _alignment(session) -> None:
+    """Print the timestamp alignment of a session's cameras and tracker (``measure_alignment``)."""
+    from ..acquire import measure_alignment
+
+    for line in measure_alignment(session).lines():
+        sys.stdout.write(f"timing {line}\n")
 
 
 def _wire_summary(session_path, dev: str) -> None:
@@ -180,6 +221,8 @@ def _replay(args) -> int:
         sys.stdout.write(f"damaged: {problem}\n")
     if args.wire:
         _wire_summary(src.session.path, args.dev)
+    if args.alignment:
+        _alignment(src.session)
     if args.export_mha:
         export_session_seq_mha(src.session, args.export_mha, dev=args.dev, cam=args.cam)
         sys.stdout.write(f"wrote {args.export_mha}\n")
@@ -240,9 +283,29 @@ def add_acquisition_commands(sub) -> None:
         "--emulate", metavar="DEVICE", help="record from the emulator (aurora, spectra, vicra, vega)"
     )
     rec.add_argument("--scenario", help="emulator scenario file")
-    rec.add_argument("--video", help="camera: device index, file or URL")
+    rec.add_argument("--video", metavar="SRC", help="camera: device index, file or URL")
+    rec.add_argument(
+        "--video-right", metavar="SRC", help="stereo from two devices: the right camera (--video is the left)"
+    )
+    rec.add_argument(
+        "--stereo",
+        choices=("side-by-side", "top-bottom"),
+        help="stereo from one device: split each --video frame into views 'left' and 'right'",
+    )
     rec.add_argument("--simulate-video", action="store_true", help="record the simulated camera")
-    rec.add_argument("--fps", type=positive_float, default=30.0, help="simulated camera frame rate")
+    rec.add_argument(
+        "--fps",
+        type=positive_float,
+        help="camera frame rate to request (Hz; simulated camera: 30 by default)",
+    )
+    rec.add_argument("--width", type=positive_int, help="camera frame width to request (px)")
+    rec.add_argument("--height", type=positive_int, help="camera frame height to request (px)")
+    rec.add_argument("--fourcc", type=_fourcc, help="camera pixel format to request, e.g. MJPG or YUYV")
+    rec.add_argument(
+        "--backend",
+        choices=sorted(BACKENDS),
+        help="OpenCV capture backend (default: OpenCV's choice); the manifest records what was granted",
+    )
     rec.add_argument("--duration", type=positive_float, help="seconds to record (default: until Ctrl-C)")
     rec.add_argument("--polls", type=positive_int, help="tracker polls to record")
     rec.add_argument(
@@ -269,6 +332,12 @@ def add_acquisition_commands(sub) -> None:
         action="store_true",
         help="summarise the session's wire transcript (recorded with 'record --wire'): bytes each way, "
         "commands by name, replies by kind (binary, OKAY, ERRORxx, WARNINGxx), damaged replies",
+    )
+    rep.add_argument(
+        "--alignment",
+        action="store_true",
+        help="measure the timestamp alignment of the cameras and the tracker: each stream's rate and "
+        "jitter, each camera's offset to the nearest tracker poll and to the first camera",
     )
     rep.add_argument(
         "--readable",

@@ -1,0 +1,153 @@
+"""Real cameras through ``acquire``: capture options, stereo split / two devices, the alignment report.
+
+The camera is a video file written by ``endolab.io.video.VideoFileWriter`` (lossless FFV1) and read
+through ``CaptureVideoSource`` -- the code path of a real device; the tracker is the emulator.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from endolab.acquire import (
+    CaptureVideoSource,
+    EmulatedTrackerSource,
+    SplitVideoSource,
+    StereoVideoSource,
+    measure_alignment,
+    nearest_offsets,
+    record_session,
+    split_frame,
+)
+from endolab.cli import main
+from endolab.errors import DeviceError, InputError
+from endolab.io.session import Session
+from endolab.io.video import Capture, VideoFileWriter
+
+W, H = 64, 48
+
+
+def _stereo_frame(k: int, layout: str = "side-by-side") -> np.ndarray:
+    """Frame ``k``: left view filled with ``10 + k``, right with ``200 - k`` (plus a column ramp)."""
+    shape = (H, W // 2, 3) if layout == "side-by-side" else (H // 2, W, 3)
+    ramp = np.arange(shape[1], dtype=np.uint8)[None, :, None]
+    left = np.full(shape, 10 + k, np.uint8) + ramp
+    right = np.full(shape, 200 - k, np.uint8) - ramp
+    return np.concatenate([left, right], axis=1 if layout == "side-by-side" else 0)
+
+
+def _video(path, n: int = 8, layout: str = "side-by-side"):
+    with VideoFileWriter(path, 30.0, (W, H)) as w:
+        for k in range(n):
+            w.write(_stereo_frame(k, layout))
+    return path
+
+
+@pytest.mark.parametrize(
+    "option, value",
+    [
+        ("width", 0),
+        ("height", 1.5),
+        ("fps", -1.0),
+        ("fps", float("inf")),
+        ("fourcc", "MJ"),
+        ("backend", "vfw9"),
+    ],
+)
+def test_a_capture_option_that_is_not_usable_is_refused_by_name(option, value):
+    with pytest.raises(InputError, match=option):
+        CaptureVideoSource(0, **{option: value})
+
+
+def test_a_camera_that_cannot_be_opened_says_what_to_check(tmp_path):
+    src = CaptureVideoSource(str(tmp_path / "missing.avi"))
+    with pytest.raises(
+        DeviceError, match=r"cannot open camera .*missing\.avi: no such file; check the index"
+    ):
+        src.start()
+
+
+def test_describe_reports_what_the_device_granted_beside_the_request(tmp_path):
+    path = _video(tmp_path / "v.avi", 2)
+    cap = Capture(str(path), backend="ffmpeg", width=32, height=H, fourcc="MJPG")
+    try:
+        d = cap.describe()
+    finally:
+        cap.close()
+    assert (d["width"], d["height"], d["fourcc"].upper(), d["backend"]) == (W, H, "FFV1", "FFMPEG")
+    assert d["requested"] == {"width": 32, "height": H, "fourcc": "MJPG"}
+    assert d["not_granted"] == ["width", "fourcc"]  # a file keeps its size and codec
+
+
+@pytest.mark.parametrize("layout", ["side-by-side", "top-bottom"])
+def test_split_stereo_views_are_the_two_halves_with_the_frames_timestamps(tmp_path, layout):
+    path = _video(tmp_path / "v.avi", 3, layout)
+    with SplitVideoSource(CaptureVideoSource(str(path), cam="tower"), layout) as src:
+        pairs = [src.read_views() for _ in range(3)]
+        assert src.cams == ("left", "right")
+    for k, (left, right) in enumerate(pairs):
+        want_l, want_r = split_frame(_stereo_frame(k, layout), layout)
+        assert (left.cam, right.cam, left.index, right.index) == ("left", "right", k, k)
+        assert (left.t_grab_ns, left.t_retrieve_ns) == (right.t_grab_ns, right.t_retrieve_ns)
+        np.testing.assert_array_equal(left.image, want_l)  # FFV1 is lossless
+        np.testing.assert_array_equal(right.image, want_r)
+
+
+def test_split_refuses_an_odd_width_and_an_unknown_layout():
+    with pytest.raises(InputError, match="even width"):
+        split_frame(np.zeros((4, 5, 3), np.uint8), "side-by-side")
+    with pytest.raises(InputError, match="layout"):
+        SplitVideoSource(CaptureVideoSource(0), "left-right")
+
+
+def test_two_devices_are_grabbed_back_to_back_each_with_its_own_timestamp(tmp_path):
+    a, b = _video(tmp_path / "a.avi", 2), _video(tmp_path / "b.avi", 2)
+    with pytest.raises(InputError, match="two different camera names"):
+        StereoVideoSource(CaptureVideoSource(str(a)), CaptureVideoSource(str(b)))
+    src = StereoVideoSource(CaptureVideoSource(str(a), cam="left"), CaptureVideoSource(str(b), cam="right"))
+    with src:
+        left, right = src.read_views()
+    assert (left.cam, right.cam) == ("left", "right")
+    assert left.t_grab_ns < right.t_grab_ns <= left.t_retrieve_ns  # both grabbed before either decodes
+    np.testing.assert_array_equal(left.image, right.image)
+
+
+def test_nearest_offsets_are_signed_distances_to_the_nearest_reference():
+    d = nearest_offsets([0.0, 1.0, 2.0], [-0.5, 0.4, 0.6, 1.0, 3.0])
+    np.testing.assert_allclose(d, [-0.5, 0.4, -0.4, 0.0, 1.0])
+
+
+def test_a_split_stereo_recording_reports_its_alignment(tmp_path):
+    path = _video(tmp_path / "v.avi", 12)
+    video = SplitVideoSource(CaptureVideoSource(str(path)), "side-by-side")
+    summary = record_session(tmp_path / "s", EmulatedTrackerSource("aurora"), video, duration_s=1.0)
+    s = Session(summary.path)
+    assert s.cameras == ["left", "right"] and summary.n_video_frames == 12
+    assert s.manifest["devices"]["left"]["stereo"] == "side-by-side"
+    report = measure_alignment(s)
+    assert [t.name for t in report.streams] == ["ndi0", "left", "right"]
+    pair = report.offsets[("left", "right")]
+    assert (pair["n"], pair["max_abs_ms"]) == (12, 0.0)  # one frame split: the same timestamps
+    trk = report.offsets[("ndi0", "left")]
+    assert trk["n"] == 12 and np.isfinite(trk["max_abs_ms"])
+    assert any(line.startswith("right - nearest left") for line in report.lines())
+
+
+def test_record_cli_takes_the_camera_options_and_prints_the_alignment(tmp_path, capsys):
+    path = _video(tmp_path / "v.avi", 6)
+    argv = ["record", "--out", str(tmp_path / "s"), "--emulate", "aurora", "--video", str(path)]
+    argv += ["--stereo", "side-by-side", "--width", "64", "--fourcc", "MJPG", "--backend", "ffmpeg"]
+    assert main([*argv, "--duration", "1", "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "timing right - nearest left: median +0.00 ms" in out and "timing ndi0" in out
+
+
+def test_record_cli_says_in_one_line_when_the_camera_cannot_be_opened(tmp_path, capsys):
+    missing = str(tmp_path / "none.avi")
+    argv = ["record", "--out", str(tmp_path), "--emulate", "aurora", "--video", missing, "--polls", "5"]
+    assert main(argv) == 4
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"cannot open camera {missing}: no such file" in err
+    assert "or pass --backend" in err
+    with pytest.raises(SystemExit, match="2"):  # argparse refuses it before anything opens
+        main([*argv, "--fourcc", "MJPEG"])

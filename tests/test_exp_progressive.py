@@ -242,7 +242,7 @@ def test_contracts():
         prog.Params(n_iterations=50)
     with pytest.raises(InputError, match="source must be"):
         prog.acquire(PARAMS, "webcam")
-    with pytest.raises(InputError, match="live stereo capture is not implemented"):
+    with pytest.raises(InputError, match="needs the stereo camera too"):
         prog.acquire(PARAMS, "live", tracker_url="/dev/ttyUSB0")
     with pytest.raises(InputError, match="emulator builds its scene"):
         prog.record_dataset(dataclasses.replace(PARAMS, cone_angle_deg=40.0), "/nonexistent/x")

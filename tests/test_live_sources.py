@@ -151,3 +151,58 @@ def test_record_cli_says_in_one_line_when_the_camera_cannot_be_opened(tmp_path, 
     assert "or pass --backend" in err
     with pytest.raises(SystemExit, match="2"):  # argparse refuses it before anything opens
         main([*argv, "--fourcc", "MJPEG"])
+
+
+def _paper_002_video(path):
+    """The paper-002 stereo views rendered by the simulator, side by side (1280 x 480), one per view:
+    each view's dot window pasted at its origin onto the plate's white."""
+    from endolab.experiments.progressive.params import Params
+    from endolab.experiments.progressive.simulation import (
+        build_scene,
+        capture_frames,
+        images_and_truth,
+        tracker_rate,
+    )
+
+    params = Params()
+    scene = build_scene(params)
+    (rl, rr, ol, orr, _, _), _ = images_and_truth(params, scene, capture_frames(params, tracker_rate(scene)))
+    s = params.roi_px
+    with VideoFileWriter(path, 30.0, (1280, 480)) as w:
+        for i in range(len(rl)):
+            frame = np.full((480, 1280), 255, np.uint8)
+            frame[ol[i][1] : ol[i][1] + s, ol[i][0] : ol[i][0] + s] = rl[i]
+            frame[orr[i][1] : orr[i][1] + s, 640 + orr[i][0] : 640 + orr[i][0] + s] = rr[i]
+            w.write(frame)
+    return params, (rl, rr, ol, orr)
+
+
+@pytest.mark.slow
+def test_paper_002_live_takes_a_stereo_camera_with_the_emulator_as_tracker(tmp_path):
+    from endolab.experiments.progressive import sources
+    from endolab.experiments.progressive.calibration import measure_dots
+
+    params, (rl, rr, ol, orr) = _paper_002_video(tmp_path / "stereo.avi")
+    camera = SplitVideoSource(CaptureVideoSource(str(tmp_path / "stereo.avi")), "side-by-side")
+    acq = sources.acquire(params, "live", camera=camera)
+    ref = sources.acquire(params, "live")  # the emulator with the rendered windows
+    assert acq.source == "live" and acq.rois_left.shape == rl.shape
+    assert np.abs(acq.roi_origin_left - ol).max() <= 4  # the window found around the rendered dot
+    assert np.abs(acq.roi_origin_right - orr).max() <= 4
+    np.testing.assert_array_equal(acq.T_tracker_scope, ref.T_tracker_scope)
+    np.testing.assert_array_equal(acq.T_tracker_pointer_probe, ref.T_tracker_pointer_probe)
+    live, emulated = measure_dots(acq, params), measure_dots(ref, params)
+    np.testing.assert_allclose(live.uv_left_px, emulated.uv_left_px, atol=0.02)  # px, full image
+    np.testing.assert_allclose(live.uv_right_px, emulated.uv_right_px, atol=0.02)
+    np.testing.assert_allclose(live.p_left_mm, emulated.p_left_mm, atol=0.01)  # mm
+
+
+def test_paper_002_refuses_a_real_tracker_without_a_camera_or_a_rig(tmp_path):
+    from endolab.experiments.progressive import sources
+    from endolab.experiments.progressive.params import Params
+
+    with pytest.raises(InputError, match="needs the stereo camera too"):
+        sources.acquire(Params(), "live", tracker_url="socket://127.0.0.1:9")
+    camera = SplitVideoSource(CaptureVideoSource(0), "side-by-side")
+    with pytest.raises(InputError, match="needs its stereo calibration"):
+        sources.acquire(Params(), "live", tracker_url="socket://127.0.0.1:9", camera=camera)

@@ -70,8 +70,9 @@ What this package simulates, records and computes
 Sources (:func:`acquire`): ``"recorded"`` (a session folder made by :func:`record_dataset`: tracker poses
 through the NDI emulator process and the Recorder, images as lossless PNG windows, read back through
 :class:`endolab.io.session.Session`), ``"simulate"`` (the simulator directly), ``"live"`` (the emulator
-process polled through :class:`endolab.acquire.EmulatedTrackerSource` as frames are taken; a real
-tracker is refused: live stereo capture is not implemented).
+process polled through :class:`endolab.acquire.EmulatedTrackerSource` as frames are taken; with
+``camera=`` a stereo :class:`endolab.acquire.VideoSource` -- one device split in software or two -- and
+a real tracker at ``tracker_url`` or the emulator: :func:`camera_live_acquisition`).
 
 Run ``endolab record-dataset 002 --out data/progressive_002`` to regenerate the shipped session.
 
@@ -139,6 +140,7 @@ from .simulation import sync_delays as sync_delays
 from .simulation import tracker_rate as tracker_rate
 from .sources import EMULATOR_SCENE as EMULATOR_SCENE
 from .sources import acquire as acquire
+from .sources import camera_live_acquisition as camera_live_acquisition
 from .sources import dataset_params as dataset_params
 from .sources import default_session_path as default_session_path
 from .sources import live_acquisition as live_acquisition

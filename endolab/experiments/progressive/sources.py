@@ -319,12 +319,57 @@ def load_acquisition(path) -> Acquisition:
     )
 
 
+def camera_live_acquisition(
+    params: Params,
+    camera,
+    *,
+    tracker=None,
+    tracker_url: str | None = None,
+    tools=None,
+    rig: StereoRig | None = None,
+    trigger=None,
+) -> Acquisition:
+    """``"live"`` with a real stereo camera: :func:`~.live.camera_acquisition` with the tracker at
+    ``tracker_url`` (tools ``scope`` and ``pointer``: ``tools``, :class:`~endolab.io.ndi.ToolSpec` with
+    their ``.rom`` for optical trackers), a ready ``tracker`` source, or by default the NDI emulator
+    (the paper's scene, polled on its virtual clock, with the scene's ground truth)."""
+    from ...acquire import LiveTrackerSource
+    from .live import camera_acquisition
+
+    truth = None
+    if tracker is None and tracker_url is None:
+        _check_emulator_params(params)
+        tracker = _emulator_source(params)
+        scene = build_scene(params)
+        rate = tracker_rate(scene)
+        frames = capture_frames(params, rate)
+        truth = images_and_truth(params, scene, frames)[1]
+        rig = _rig_from_board(params)[0] if rig is None else rig
+    else:
+        if rig is None:
+            raise InputError(
+                "a real stereo camera needs its stereo calibration: pass rig=StereoRig(...) "
+                "(e.g. StereoRig.from_json of a calibration file)"
+            )
+        if tracker is None:
+            tracker = LiveTrackerSource(tracker_url, list(tools or ()))
+        rate = 60.0  # a real tracker is polled when each capture is triggered: only their order counts
+        frames = capture_frames(params, rate)
+    return camera_acquisition(
+        params, tracker, camera, rig=rig, frames=frames, rate_hz=rate, trigger=trigger, truth=truth
+    )
+
+
 def acquire(
     params: Params,
     source: str = "recorded",
     *,
     session=None,
     tracker_url: str | None = None,
+    camera=None,
+    tools=None,
+    rig: StereoRig | None = None,
+    trigger=None,
     progress: bool = False,
 ) -> Acquisition:
     """The acquisition from ``source``.
@@ -334,12 +379,22 @@ def acquire(
     params : Params
     source : {"recorded", "simulate", "live"}
         ``"recorded"``: the session folder ``session`` (default ``data/progressive_002``);
-        ``"simulate"``: the simulator directly; ``"live"``: the NDI emulator process (a real tracker URL
-        is refused: paper 002's stereo video capture is not implemented).
+        ``"simulate"``: the simulator directly; ``"live"``: the NDI emulator process with rendered
+        images, or -- with ``camera`` -- a stereo camera and the tracker at ``tracker_url`` (default:
+        the emulator), :func:`camera_live_acquisition`.
     session : str or Path, optional
     tracker_url : str, optional
+        A real tracker (serial path or ``socket://host:8765``); needs ``camera`` and ``rig``.
+    camera : endolab.acquire.VideoSource, optional
+        Stereo: :class:`~endolab.acquire.SplitVideoSource` or :class:`~endolab.acquire.StereoVideoSource`.
+    tools : sequence of ToolSpec, optional
+        The real tracker's tools ``scope`` and ``pointer``.
+    rig : StereoRig, optional
+        The camera's stereo calibration (required with ``tracker_url``).
+    trigger : callable, optional
+        ``trigger(kind, i)`` before each capture from a real tracker (a pedal, ``input``).
     progress : bool
-        ``"live"``: a tqdm bar over the polls.
+        ``"live"`` with the emulator's images: a tqdm bar over the polls.
 
     Returns
     -------
@@ -350,10 +405,14 @@ def acquire(
     if source == "simulate":
         return simulate_acquisition(params)
     if source == "live":
+        if camera is not None:
+            return camera_live_acquisition(
+                params, camera, tracker_url=tracker_url, tools=tools, rig=rig, trigger=trigger
+            )
         if tracker_url:
             raise InputError(
-                "a real tracker needs a real stereo laparoscope: live stereo capture is not implemented; "
-                "use tracker_url=None (the NDI emulator) or record a session"
+                "a real tracker needs the stereo camera too: pass camera=SplitVideoSource(...) or "
+                "StereoVideoSource(...) (endolab.acquire) and its rig, or use tracker_url=None (the emulator)"
             )
         return live_acquisition(params, progress=progress)
     raise InputError(f"source must be 'recorded', 'simulate' or 'live'; got {source!r}")

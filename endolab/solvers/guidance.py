@@ -43,6 +43,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -485,8 +486,14 @@ def hand_eye_guidance(
     tol = _check_tolerance(tolerance_mm)
     _check_noise(tracker_noise, pixel_sigma_px)
     X, Y = se3.check_T(T_scope_cam, "T_scope_cam"), se3.check_T(T_tracker_grid, "T_tracker_grid")
-    kw = dict(tracker_noise=tracker_noise, p_grid=workspace.p_grid, camera=workspace.camera)
-    F_now = pose_information(A, X, Y, pixel_sigma_px=pixel_sigma_px, **kw).sum(0)
+    info = partial(
+        pose_information,
+        tracker_noise=tracker_noise,
+        p_grid=workspace.p_grid,
+        camera=workspace.camera,
+        pixel_sigma_px=pixel_sigma_px,
+    )
+    F_now = info(A, X, Y).sum(0)
     now = predicted_tip_error_mm(F_now, X, p_cam_tip)
     C_last = se3.inv(X, check=False) @ se3.inv(A[-1], check=False) @ Y
     depth = float(se3.transform_points(C_last, workspace.p_grid.mean(0)[None])[0, 2])
@@ -497,7 +504,7 @@ def hand_eye_guidance(
     feasible = workspace.admissible(A_new, X, Y)
     after = np.full(len(moves), math.inf)
     if feasible.any():
-        S = pose_information(A_new[feasible], X, Y, pixel_sigma_px=pixel_sigma_px, **kw)
+        S = info(A_new[feasible], X, Y)
         after[feasible] = [predicted_tip_error_mm(F_now + s, X, p_cam_tip) for s in S]
     reached = now <= tol
     best = None

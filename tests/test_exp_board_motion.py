@@ -379,8 +379,14 @@ def test_recorded_session_equals_direct_simulation(session):
         n = 10 if trial < 0 else seg.n_captures
         truth = segment_truth(scene, seg).subset(slice(0, n))
         uv = bm.corner_views(params, truth.T_cam_grid, seg.capture_seeds()[:n], "rendered")
+        # the session was detected before the X-junction test's edge samples looked half a pixel across
+        # the edge (patterns.lattice.EDGE_SLACK_PX): today's detector finds more corners, never fewer
+        # (layout 3, measured: 1 and 0 of 200 in the evaluation views, 2 and 25 of 600 in trial 0's);
+        # the comparison keeps the recorded ones
+        now, then = np.isfinite(uv[..., 0]), np.isfinite(c.uv[:n][..., 0])
+        assert not (then & ~now).any() and (now & ~then).sum() <= 0.05 * now.size
+        uv = np.where((now & ~then)[..., None], np.nan, uv)
         both = np.isfinite(uv) & np.isfinite(c.uv[:n])
-        np.testing.assert_array_equal(np.isfinite(uv), np.isfinite(c.uv[:n]))
         assert np.abs(uv[both] - c.uv[:n][both]).max() < 2e-3  # 1e-4 rounding; 2e-3: other OpenCV builds
         direct_acq[(name, motion, trial)] = measured_acquisition(
             params, motion, A[:n], B[:n], uv, cal.camera, truth, c.t_s[:n]

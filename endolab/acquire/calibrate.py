@@ -505,6 +505,9 @@ def calibrate_hand_eye_poses(
     *,
     tracker_sigma: tuple[float, float] = (0.25, 0.005),
     camera_sigma: tuple[float, float] = (0.5, 0.005),
+    view_names=None,
+    extra=None,
+    data_sha256: str | None = None,
 ) -> CalibrationRun:
     """Hand-eye calibration (AX = XB, moving the scope) from paired scope and camera poses.
 
@@ -520,6 +523,12 @@ def calibrate_hand_eye_poses(
     tracker_sigma, camera_sigma : (float, float)
         Noise ``(translation mm, rotation rad)`` of the scope and camera poses, for the Cramér-Rao
         bound (and the solver's outlier test).
+    view_names : sequence of str, optional
+        A name per view (e.g. its image file) for the report; the view's index by default.
+    extra : mapping, optional
+        More provenance for the record (e.g. the PnP residuals of views posed from images).
+    data_sha256 : str, optional
+        Checksum of the data the poses came from.
 
     Raises
     ------
@@ -566,12 +575,13 @@ def calibrate_hand_eye_poses(
         "scope_tool": scope.tool,
         "n_views": int(len(A)),
         "n_outliers": int(out.sum()),
+        **dict(extra or {}),
     }
-    record = from_results(result, bound=bound, extra=extra)
+    record = from_results(result, bound=bound, extra=extra, data_sha256=data_sha256)
     X = result.T_scope_cam
     axes = (A @ X)[:, :3, 2]  # the optical axis in the tracker frame, per view
     summary = (
-        ("views", f"{len(A)} ({scope.tool} poses paired by order with camera poses)"),
+        ("views", f"{len(A)} of {len(ok)} ({scope.tool} poses paired by order with camera poses)"),
         ("method", f"{result.method} (closed form)"),
         ("T_scope_cam translation", "(" + ", ".join(f"{v:.2f}" for v in X[:3, 3]) + ") mm"),
         (
@@ -587,7 +597,8 @@ def calibrate_hand_eye_poses(
         ("motion", f"largest rotation {d.max_rotation_deg:.1f} deg, axis spread {d.axis_spread_deg:.1f} deg"),
         (f"outliers (> {OUTLIER_FACTOR:g} x median residual)", f"{int(out.sum())} of {len(A)} views"),
     )
-    labels = tuple(str(int(i)) for i in idx)
+    names = [str(i) for i in range(len(ok))] if view_names is None else [str(v) for v in view_names]
+    labels = tuple(names[int(i)] for i in idx)
     rows = tuple(
         (lab, f"{r:.3f}", f"{a:.3f}", "outlier" if o else "")
         for lab, r, a, o in zip(labels, res, d.rot_residual_deg, out, strict=True)

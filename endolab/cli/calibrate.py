@@ -1,8 +1,8 @@
 """``endolab calibrate PROCEDURE``: calibrate from recorded data, write a calibration file and a report.
 
 Procedures: ``camera`` (Zhang, from a folder of chessboard or ChArUco images), ``pivot`` (a tracked
-tool's tip, from a recorded session or a pose file) and ``hand-eye`` (AX = XB from scope and camera
-pose files). The computation is
+tool's tip, from a recorded session or a pose file) and ``hand-eye`` (AX = XB from scope poses and camera
+pose files, or a folder of images posed by PnP with a camera calibration). The computation is
 :mod:`endolab.acquire.calibrate`; the file is written through :mod:`endolab.io.calibration_files`
 (the format from ``--out``'s suffix or ``--format``), atomically, and only after the calibration
 succeeded; the outputs are checked before any work, so a bad ``--out`` fails at once. The report
@@ -42,9 +42,13 @@ _HANDEYE_EXAMPLES = """examples:
   endolab calibrate hand-eye --scope-poses 'views/calib.tracking.*.4x4' \\
       --camera-poses 'views/calib.left.camera.*.4x4' --out handeye.json --report handeye.html
   endolab calibrate hand-eye --scope-poses scope.csv --tool scope --camera-poses T_cam_grid/ --out he.tfm
+  endolab calibrate hand-eye --scope-poses scope.csv --images views/ --camera camera.json \
+      --charuco 5x7 --square-mm 40 --marker-mm 20 --dictionary DICT_6X6_250 --out he.json
 AX = XB with the scope moving and the pattern still. --scope-poses: T_tracker_scope per view (NDI .csv,
 .seq.mha, a folder of 4x4 files or a glob of them); --camera-poses: T_cam_grid per view (the pattern in
-the camera), paired by order. Writes T_scope_cam (camera to scope marker) and T_tracker_grid.
+the camera), paired by order; or --images: one image per scope pose (natural name order), the pattern
+detected and posed by PnP with --camera's calibration (a chessboard must show all its corners).
+Writes T_scope_cam (camera to scope marker) and T_tracker_grid.
 """
 
 
@@ -142,17 +146,32 @@ def _pivot(args) -> int:
 
 def _hand_eye(args) -> int:
     from ..acquire.calibrate import calibrate_hand_eye_poses, load_tool_poses
+    from ..acquire.calibrate_images import calibrate_hand_eye_images
+    from ..io.calibration_files import read_calibration
 
-    _check_outputs(args)
-    scope = load_tool_poses(poses=args.scope_poses, tool=args.tool)
-    camera = load_tool_poses(poses=args.camera_poses)
-    run = calibrate_hand_eye_poses(
-        scope,
-        camera,
-        args.method,
-        tracker_sigma=(args.sigma_trans_mm, args.sigma_rot_rad),
-        camera_sigma=(args.camera_sigma_trans_mm, args.camera_sigma_rot_rad),
-    )
+    sigmas = {
+        "tracker_sigma": (args.sigma_trans_mm, args.sigma_rot_rad),
+        "camera_sigma": (args.camera_sigma_trans_mm, args.camera_sigma_rot_rad),
+    }
+    if args.images is None:
+        _check_outputs(args)
+        scope = load_tool_poses(poses=args.scope_poses, tool=args.tool)
+        camera = load_tool_poses(poses=args.camera_poses)
+        run = calibrate_hand_eye_poses(scope, camera, args.method, **sigmas)
+    else:
+        if args.camera is None:
+            raise InputError(
+                "--images needs the camera's calibration: --camera FILE (from 'calibrate camera')"
+            )
+        if args.chessboard is None and args.charuco is None:
+            raise InputError("--images needs the pattern: --chessboard COLSxROWS or --charuco SXxSY")
+        pattern = _pattern(args)
+        _check_outputs(args)
+        cam = read_calibration(args.camera).camera()
+        scope = load_tool_poses(poses=args.scope_poses, tool=args.tool)
+        run = calibrate_hand_eye_images(
+            scope, args.images, pattern, cam, args.method, progress=_progress(args, "posing"), **sigmas
+        )
     _write(args, run)
     return 0
 
@@ -170,7 +189,16 @@ def _add_hand_eye(sub) -> None:
     )
     he.add_argument("--scope-poses", required=True, metavar="PATH", help="T_tracker_scope per view")
     he.add_argument("--tool", metavar="NAME", help="the scope's tool name in --scope-poses, if several")
-    he.add_argument("--camera-poses", required=True, metavar="PATH", help="T_cam_grid per view, same order")
+    views = he.add_mutually_exclusive_group(required=True)
+    views.add_argument("--camera-poses", metavar="PATH", help="T_cam_grid per view, same order")
+    views.add_argument("--images", metavar="DIR", help="or: the scope's image per view (sorted by name)")
+    he.add_argument("--camera", metavar="FILE", help="--images: the camera's calibration file")
+    kind = he.add_mutually_exclusive_group()
+    kind.add_argument("--chessboard", metavar="COLSxROWS", help="--images: chessboard of inner corners")
+    kind.add_argument("--charuco", metavar="SXxSY", help="--images: ChArUco board of SX x SY squares")
+    he.add_argument("--square-mm", type=float, metavar="MM", help="--images: side of a square (mm)")
+    he.add_argument("--marker-mm", type=float, metavar="MM", help="ChArUco: side of a marker (mm)")
+    he.add_argument("--dictionary", default="DICT_4X4_1000", help="ChArUco: dictionary (DICT_4X4_1000)")
     he.add_argument("--method", choices=HAND_EYE_METHODS, default="tsai", help="closed form (tsai)")
     he.add_argument("--sigma-trans-mm", type=float, default=0.25, help="tracker noise for the bound (0.25)")
     he.add_argument("--sigma-rot-rad", type=float, default=0.005, help="tracker noise for the bound (0.005)")

@@ -1,0 +1,196 @@
+"""``endolab calibrate`` procedures that pose a pattern in images: hand-eye from a folder of images.
+
+The pattern (chessboard or ChArUco) is detected in every image of a folder
+(:func:`endolab.acquire.calibrate.detect_folder`) and posed in the camera by PnP with a known camera
+calibration (:func:`endolab.solvers.pnp.solve_pnp`: OpenCV's IPPE, refined through the camera model).
+The views are paired by order with the scope's poses and handed to
+:func:`endolab.acquire.calibrate.calibrate_hand_eye_poses`. Nothing here writes a file.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..errors import ConvergenceError, DegenerateInputError, DetectionError, InputError
+from .calibrate import CalibrationRun, Progress, describe_pattern, detect_folder
+
+__all__ = ["PatternPoses", "pose_folder", "calibrate_hand_eye_images"]
+
+
+@dataclass(frozen=True)
+class PatternPoses:
+    """The pattern's pose in the camera for each image of a folder.
+
+    Attributes
+    ----------
+    files : list of pathlib.Path
+        Every image read, in natural name order (the order views are paired in).
+    T_cam_grid : numpy.ndarray, shape (N, 4, 4)
+        Pattern (mm) to camera (mm) per image; NaN where the image gave no pose.
+    rms_px : numpy.ndarray, shape (N,)
+        PnP reprojection RMS per image (px); NaN where no pose.
+    n_points : numpy.ndarray of int, shape (N,)
+        Pattern points used per image (0 where no pose).
+    rejected : dict of str to str
+        By file name, why the image gave no pose.
+    image_size : tuple of int, or None
+        ``(width, height)`` px of the images the pattern was found in.
+    """
+
+    files: list
+    T_cam_grid: np.ndarray
+    rms_px: np.ndarray
+    n_points: np.ndarray
+    rejected: dict
+    image_size: tuple | None
+
+
+def pose_folder(folder, pattern, camera, *, progress: Progress | None = None) -> PatternPoses:
+    """Detect ``pattern`` in each image of ``folder`` and find its pose ``T_cam_grid`` by PnP.
+
+    Parameters
+    ----------
+    folder : str or pathlib.Path
+    pattern : Chessboard or CharucoBoard
+    camera : endolab.camera.CameraModel
+        The camera's calibration (intrinsics and distortion, px), of the images' size.
+    progress : callable(i, n, name), optional
+
+    Returns
+    -------
+    PatternPoses
+        A view is rejected (NaN pose) when the pattern is not found, when its placement on the board
+        is ambiguous (a symmetric or partial chessboard: ``Detection.absolute_ids`` False), or when
+        PnP finds no usable pose (edge-on).
+
+    Raises
+    ------
+    InputError
+        No images, images of different sizes, images of another size than ``camera``'s.
+    DataError
+        An image that cannot be decoded.
+    """
+    from ..solvers.pnp import solve_pnp
+
+    found = detect_folder(folder, pattern, progress=progress)
+    size = found.image_size
+    if size is not None and camera.image_size is not None and tuple(camera.image_size) != tuple(size):
+        raise InputError(
+            f"the images in {folder} are {size[0]}x{size[1]} px but the camera calibration is for "
+            f"{camera.image_size[0]}x{camera.image_size[1]} px; pass this camera's calibration (--camera)"
+        )
+    n = len(found.files)
+    T = np.full((n, 4, 4), np.nan)
+    rms, npts = np.full(n, np.nan), np.zeros(n, int)
+    rejected = dict(found.rejected)
+    for i, path in enumerate(found.files):
+        det = found.detections.get(path.name)
+        if det is None:
+            continue
+        if not det.absolute_ids:
+            rejected[path.name] = "the pattern's placement is ambiguous (symmetric or partial board)"
+            continue
+        try:
+            r = solve_pnp(det.object_points, det.image_points, camera)
+        except (DegenerateInputError, ConvergenceError) as exc:
+            rejected[path.name] = str(exc)
+            continue
+        T[i], rms[i], npts[i] = r.T_cam_grid, r.rms_px, r.n_points
+    return PatternPoses(found.files, T, rms, npts, rejected, size)
+
+
+def calibrate_hand_eye_images(
+    scope,
+    folder,
+    pattern,
+    camera,
+    method: str = "tsai",
+    *,
+    tracker_sigma: tuple[float, float] = (0.25, 0.005),
+    camera_sigma: tuple[float, float] = (0.5, 0.005),
+    progress: Progress | None = None,
+) -> CalibrationRun:
+    """Hand-eye calibration (AX = XB) from the scope's poses and a folder of its images of a pattern.
+
+    Parameters
+    ----------
+    scope : endolab.io.calibration_inputs.ToolPoses
+        ``T_tracker_scope`` per image (mm), in the images' natural name order.
+    folder : str or pathlib.Path
+        The scope camera's images of a still chessboard or ChArUco board, one per scope pose.
+    pattern : Chessboard or CharucoBoard
+    camera : endolab.camera.CameraModel
+        The scope camera's calibration, for PnP.
+    method, tracker_sigma, camera_sigma
+        As :func:`endolab.acquire.calibrate.calibrate_hand_eye_poses`.
+    progress : callable(i, n, name), optional
+
+    Returns
+    -------
+    CalibrationRun
+        ``T_scope_cam`` and ``T_tracker_grid``; the report adds each view's PnP RMS (px) and the images
+        that gave no pose. Views without a pose or a tracked scope are left out.
+
+    Raises
+    ------
+    InputError
+        A different number of images and scope poses; fewer than 3 views with both.
+    DetectionError
+        The pattern posed in no image.
+    DegenerateInputError
+        Rotations about one axis only, or pure translations.
+    """
+    from ..io.calibration_inputs import ToolPoses, files_sha256
+    from .calibrate import calibrate_hand_eye_poses
+
+    poses = pose_folder(folder, pattern, camera, progress=progress)
+    n, m = len(poses.files), len(scope.T_tracker_tool)
+    if n != m:
+        raise InputError(
+            f"{n} images in {folder} but {m} scope poses; the views are paired by order (images by name), "
+            "so give one scope pose per image"
+        )
+    ok = np.isfinite(poses.rms_px)
+    if not ok.any():
+        raise DetectionError(
+            f"the {describe_pattern(pattern)} gave a pose in none of the {n} images in {folder}; check the "
+            "pattern options (--chessboard counts inner corners) and that the board is fully in view"
+        )
+    names = [p.name for p in poses.files]
+    camera_poses = ToolPoses(poses.T_cam_grid, np.arange(n, dtype=float), "camera", ("camera",), "images")
+    extra = {
+        "camera_source": "images",
+        "pattern": describe_pattern(pattern),
+        "images": names,
+        "pnp_rms_px": [None if not o else float(r) for r, o in zip(poses.rms_px, ok, strict=True)],
+        "views_rejected": dict(poses.rejected),
+    }
+    run = calibrate_hand_eye_poses(
+        scope,
+        camera_poses,
+        method,
+        tracker_sigma=tracker_sigma,
+        camera_sigma=camera_sigma,
+        view_names=names,
+        extra=extra,
+        data_sha256=files_sha256(poses.files),
+    )
+    rms = poses.rms_px[ok]
+    summary = (
+        *run.report.summary,
+        ("pattern", describe_pattern(pattern)),
+        (
+            "PnP reprojection RMS",
+            f"median {np.median(rms):.3f} px, largest {np.max(rms):.3f} px ({int(ok.sum())} of {n} images)",
+        ),
+    )
+    if poses.rejected:
+        summary += (("no pose from", ", ".join(poses.rejected)),)
+    by_name = dict(zip(names, poses.rms_px, strict=True))
+    rows = tuple((*r[:3], f"{by_name[r[0]]:.3f}", r[3]) for r in run.report.rows)
+    rows += tuple((name, "", "", "", f"not used: {why}") for name, why in poses.rejected.items())
+    columns = ("view", "residual (mm)", "residual (deg)", "PnP RMS (px)", "flag")
+    report = replace(run.report, summary=summary, rows=rows, columns=columns)
+    return CalibrationRun(run.record, run.result, report, run.bound)

@@ -352,3 +352,33 @@ def test_convert_errors_are_one_line_with_their_status(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "bad.json" in err
     assert not (tmp_path / "y.yml").exists() and not (tmp_path / "x.tfm").exists()
+
+
+def test_a_stereo_pair_round_trips_and_opencv_reads_the_stereo_sample_keys(tmp_path):
+    from endolab.io.calibration_files import CalibrationRecord, read_calibration, write_calibration
+
+    K1 = np.array([[600.0, 0.0, 320.0], [0.0, 601.0, 240.0], [0.0, 0.0, 1.0]])
+    K2 = np.array([[590.0, 0.0, 318.0], [0.0, 592.0, 236.0], [0.0, 0.0, 1.0]])
+    d1, d2 = np.array([-0.1, 0.02, 0.0, 0.0, 0.0]), np.array([-0.08, 0.01, 0.001, 0.0, 0.0])
+    T = np.eye(4)
+    T[:3, :3] = cv2.Rodrigues(np.array([0.01, -0.02, 0.005]))[0]
+    T[:3, 3] = (-5.0, 0.1, 0.2)
+    rec = CalibrationRecord(
+        K=K1, dist=d1, image_size=(640, 480), K_right=K2, dist_right=d2, transforms={"T_right_left": T}
+    )
+    for name in ("s.json", "s.yml"):
+        back = read_calibration(write_calibration(rec, tmp_path / name)[0])
+        np.testing.assert_array_equal(back.K_right, K2)
+        np.testing.assert_array_equal(back.dist_right, d2)
+        np.testing.assert_allclose(back.transforms["T_right_left"], T, atol=1e-15)
+        assert back.camera_right().image_size == (640, 480)
+    fs = cv2.FileStorage(str(tmp_path / "s.yml"), cv2.FILE_STORAGE_READ)  # as stereo_calib.cpp reads it
+    got = {k: fs.getNode(k).mat() for k in ("M1", "D1", "M2", "D2", "R", "T")}
+    fs.release()
+    np.testing.assert_array_equal(got["M1"], K1)
+    np.testing.assert_array_equal(got["M2"], K2)
+    np.testing.assert_array_equal(got["D2"].ravel(), d2)
+    np.testing.assert_allclose(got["R"], T[:3, :3], atol=1e-15)
+    np.testing.assert_allclose(got["T"].ravel(), T[:3, 3], atol=1e-15)
+    with pytest.raises(InputError, match="K_right was given without K"):
+        CalibrationRecord(K_right=K2)

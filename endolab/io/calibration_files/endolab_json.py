@@ -4,6 +4,8 @@ Layout (version 1)::
 
     {"format": "endolab-calibration", "version": 1,
      "camera": {"K": [[...3x3, px]], "dist": [...OpenCV order], "image_size": [w, h]} | null,
+     "camera_right": {"K": [[...]], "dist": [...]}   (a stereo pair only: the right camera; "camera"
+                                                      is the left, T_right_left among the transforms)
      "transforms": {"T_dst_src": [[...4x4, mm]], ...},
      "provenance": {"endolab": ..., "packages": {...}, "solvers": [...], "bound": ..., "data_sha256": ...}}
 """
@@ -39,13 +41,13 @@ def dumps(record: CalibrationRecord) -> str:
             "dist": [] if record.dist is None else record.dist,
             "image_size": None if record.image_size is None else list(record.image_size),
         }
-    doc = {
-        "format": FORMAT_TAG,
-        "version": VERSION,
-        "camera": camera,
-        "transforms": dict(record.transforms),
-        "provenance": dict(record.provenance),
-    }
+    doc = {"format": FORMAT_TAG, "version": VERSION, "camera": camera}
+    if record.K_right is not None:
+        doc["camera_right"] = {
+            "K": record.K_right,
+            "dist": [] if record.dist_right is None else record.dist_right,
+        }
+    doc |= {"transforms": dict(record.transforms), "provenance": dict(record.provenance)}
     text = json.dumps(jsonable(doc, "calibration"), indent=2, allow_nan=False)
     return _ROW.sub(lambda m: "[" + " ".join(m.group(1).split()) + "]", text) + "\n"
 
@@ -69,10 +71,13 @@ def loads(text: str, path: Path) -> CalibrationRecord:
     if missing:
         raise DataError(f"{path} lacks the key(s) {missing} of an endolab calibration; is it damaged?")
     camera = doc["camera"] or {}
+    right = doc.get("camera_right") or {}
     try:
         return CalibrationRecord(
             K=camera.get("K"),
             dist=camera.get("dist"),
+            K_right=right.get("K"),
+            dist_right=right.get("dist"),
             image_size=None if camera.get("image_size") is None else tuple(camera["image_size"]),
             transforms=doc["transforms"],
             provenance=doc["provenance"],

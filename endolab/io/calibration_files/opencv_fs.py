@@ -5,7 +5,10 @@ The keys are those of OpenCV's ``camera_calibration`` sample and its tutorials
 px), ``distortion_coefficients`` (1xN, OpenCV order), ``avg_reprojection_error`` (px),
 ``calibration_time``. endolab adds each transform as a 4x4 ``opencv-matrix`` under its own name
 (``T_scope_cam``, mm) and the provenance as one JSON string, ``endolab_provenance``; a reader that
-does not know them ignores them. The text is made and parsed by ``cv2.FileStorage`` itself (in
+does not know them ignores them. A stereo pair (a record with ``K_right``) is written as well with the
+keys of OpenCV's ``stereo_calib`` sample: ``M1``, ``D1`` (left), ``M2``, ``D2`` (right), ``R``, ``T``
+(``T_right_left``: left camera to right camera, mm); the reader takes the right camera from ``M2``,
+``D2``. The text is made and parsed by ``cv2.FileStorage`` itself (in
 memory), so OpenCV reads what endolab writes. OpenCV 5 writes ``%YAML 1.2``; OpenCV 4 writes and reads
 ``%YAML:1.0``.
 """
@@ -25,6 +28,7 @@ __all__ = ["EXTENSIONS", "dumps", "loads", "is_opencv_json"]
 
 EXTENSIONS = (".yml", ".yaml", ".xml", ".json")
 _KNOWN = {"image_width", "image_height", "camera_matrix", "distortion_coefficients", "endolab_provenance"}
+_STEREO = {"M1", "D1", "M2", "D2", "R", "T"}
 
 
 def is_opencv_json(data: object) -> bool:
@@ -63,9 +67,27 @@ def dumps(record: CalibrationRecord, suffix: str) -> str:
             fs.write(key, value)
     for name, T in sorted(record.transforms.items()):
         fs.write(name, np.array(T))
+    _write_stereo(fs, record)
     if record.provenance:
         fs.write("endolab_provenance", json.dumps(dict(record.provenance), allow_nan=False))
     return fs.releaseAndGetString()
+
+
+def _write_stereo(fs, record: CalibrationRecord) -> None:
+    """``M1 D1 M2 D2 R T`` of OpenCV's stereo sample, for a record with a right camera."""
+    if record.K_right is None or record.K is None:
+        return
+    T = record.transforms.get("T_right_left")
+    for key, value in (
+        ("M1", record.K),
+        ("D1", np.zeros(0) if record.dist is None else record.dist),
+        ("M2", record.K_right),
+        ("D2", np.zeros(0) if record.dist_right is None else record.dist_right),
+    ):
+        fs.write(key, np.array(value).reshape(1, -1) if key[0] == "D" else np.array(value))
+    if T is not None:
+        fs.write("R", np.array(T[:3, :3]))
+        fs.write("T", np.array(T[:3, 3]).reshape(3, 1))
 
 
 def _open(text: str, path: Path):
@@ -118,7 +140,9 @@ def loads(text: str, path: Path) -> CalibrationRecord:
         if "image_width" in keys and "image_height" in keys:
             size = (int(fs.getNode("image_width").real()), int(fs.getNode("image_height").real()))
         provenance = {}
-        other = {k: _scalar(fs.getNode(k)) for k in keys if k not in _KNOWN and k not in transforms}
+        K_right = _matrix(fs, "M2", path) if "M2" in keys else None
+        dist_right = _matrix(fs, "D2", path) if "M2" in keys and "D2" in keys else None
+        other = {k: _scalar(fs.getNode(k)) for k in keys if k not in _KNOWN | _STEREO and k not in transforms}
         other = {k: v for k, v in other.items() if v is not None}
         if "endolab_provenance" in keys:
             try:
@@ -131,7 +155,13 @@ def loads(text: str, path: Path) -> CalibrationRecord:
         provenance["opencv"] = other
     try:
         return CalibrationRecord(
-            K=K, dist=dist, image_size=size, transforms=transforms, provenance=provenance
+            K=K,
+            dist=dist,
+            image_size=size,
+            transforms=transforms,
+            provenance=provenance,
+            K_right=K_right,
+            dist_right=dist_right,
         )
     except InputError as exc:
         raise DataError(f"{path}: {exc}") from None

@@ -1,7 +1,9 @@
 """The format-neutral content of a calibration file: :class:`CalibrationRecord`.
 
 A record holds what the formats of the field hold, in endolab's conventions: an optional camera
-(pinhole matrix ``K`` in px, distortion coefficients in OpenCV's order, image size), named transforms
+(pinhole matrix ``K`` in px, distortion coefficients in OpenCV's order, image size), for a stereo pair
+the right camera's ``K_right`` and ``dist_right`` beside the left camera's (which is the camera, with
+``T_right_left`` among the transforms), named transforms
 ``T_dst_src`` (4x4, mm; each maps points in frame ``src`` to frame ``dst``), and a provenance dict
 (endolab and package versions, the solvers and their residuals, a bound, the data's checksum). Every
 format reader returns one and every writer takes one; endolab's own JSON keeps all of it, the others
@@ -69,6 +71,23 @@ def _check_T(T, name: str) -> np.ndarray:
     return A
 
 
+def _check_camera(K, dist, k_name: str, d_name: str) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """``K`` (3, 3) and ``dist`` (N,) checked, as read-only float64 copies (None where not given)."""
+    if K is not None:
+        K = np.array(K, dtype=np.float64)
+        if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
+            raise InputError(f"{k_name} must be a finite 3x3 camera matrix with fx, fy > 0; got {K.tolist()}")
+        K.setflags(write=False)
+    if dist is not None:
+        if K is None:
+            raise InputError(f"{d_name} was given without {k_name}; a distortion needs its camera matrix")
+        dist = np.array(dist, dtype=np.float64).ravel()
+        if dist.size not in (0, 4, 5, 8, 12, 14) or not np.all(np.isfinite(dist)):
+            raise InputError(f"{d_name} must hold 0, 4, 5, 8, 12 or 14 finite numbers; got {dist.size}")
+        dist.setflags(write=False)
+    return K, dist
+
+
 @dataclass(frozen=True, eq=False)
 class CalibrationRecord:
     """What a calibration file holds, in endolab's units and frame names.
@@ -84,6 +103,10 @@ class CalibrationRecord:
         ``(width, height)`` in px.
     transforms : mapping of str to array_like (4, 4)
         ``{"T_dst_src": T}`` in mm; ``T @ [p_src, 1] = [p_dst, 1]``.
+    K_right, dist_right : array_like, or None
+        A stereo pair's right camera (same conventions and image size as ``K``, ``dist``, which are the
+        left camera's); ``K_right`` requires ``K``. The pair's relative pose is the transform
+        ``T_right_left`` (left-camera mm to right-camera mm, OpenCV's ``R, T``).
     provenance : mapping
         JSON-safe metadata; :func:`from_results` fills ``endolab``, ``packages``, ``created_utc``,
         ``solvers`` (each with its method and residual RMS), ``bound`` and ``data_sha256``.
@@ -94,21 +117,15 @@ class CalibrationRecord:
     image_size: tuple[int, int] | None = None
     transforms: Mapping[str, np.ndarray] = field(default_factory=dict)
     provenance: Mapping = field(default_factory=dict)
+    K_right: np.ndarray | None = None
+    dist_right: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        K = dist = size = None
-        if self.K is not None:
-            K = np.array(self.K, dtype=np.float64)
-            if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
-                raise InputError(f"K must be a finite 3x3 camera matrix with fx, fy > 0; got {K.tolist()}")
-            K.setflags(write=False)
-        if self.dist is not None:
-            if K is None:
-                raise InputError("dist was given without K; a distortion needs its camera matrix")
-            dist = np.array(self.dist, dtype=np.float64).ravel()
-            if dist.size not in (0, 4, 5, 8, 12, 14) or not np.all(np.isfinite(dist)):
-                raise InputError(f"dist must hold 0, 4, 5, 8, 12 or 14 finite numbers; got {dist.size}")
-            dist.setflags(write=False)
+        size = None
+        K, dist = _check_camera(self.K, self.dist, "K", "dist")
+        K_right, dist_right = _check_camera(self.K_right, self.dist_right, "K_right", "dist_right")
+        if K_right is not None and K is None:
+            raise InputError("K_right was given without K; a stereo pair's left camera is the record's K")
         if self.image_size is not None:
             size = tuple(int(v) for v in self.image_size)
             if len(size) != 2 or min(size) <= 0 or size != tuple(self.image_size):
@@ -128,6 +145,8 @@ class CalibrationRecord:
             raise InputError(f"provenance must be a dict; got {type(self.provenance).__name__}")
         object.__setattr__(self, "K", K)
         object.__setattr__(self, "dist", dist)
+        object.__setattr__(self, "K_right", K_right)
+        object.__setattr__(self, "dist_right", dist_right)
         object.__setattr__(self, "image_size", size)
         object.__setattr__(self, "transforms", MappingProxyType(transforms))
         object.__setattr__(self, "provenance", MappingProxyType(dict(self.provenance)))
@@ -139,6 +158,15 @@ class CalibrationRecord:
         if self.K is None or self.image_size is None:
             raise InputError("this calibration has no camera matrix and image size, so no CameraModel")
         return CameraModel(self.K, np.zeros(0) if self.dist is None else self.dist, self.image_size)
+
+    def camera_right(self):
+        """A stereo pair's right camera as a :class:`endolab.camera.CameraModel` (radtan)."""
+        from ...camera import CameraModel
+
+        if self.K_right is None or self.image_size is None:
+            raise InputError("this calibration holds no right camera (it is not a stereo calibration)")
+        d = np.zeros(0) if self.dist_right is None else self.dist_right
+        return CameraModel(self.K_right, d, self.image_size)
 
     def transform(self, name: str | None = None) -> tuple[str, np.ndarray]:
         """The one transform ``name`` (or the only one), as ``(name, T)``, for one-transform formats.
@@ -164,7 +192,7 @@ class CalibrationRecord:
 def _result_parts(result) -> tuple[dict, dict, dict]:
     """``(camera fields, transforms, solver entry)`` of one solver result."""
     from ...se3 import from_R_t
-    from ...solvers.camera_calib import CameraCalibration
+    from ...solvers.camera_calib import CameraCalibration, StereoCalibration
     from ...solvers.handeye import HandEyeResult
     from ...solvers.invariant_point import InvariantPointResult
     from ...solvers.pivot import PivotResult
@@ -176,6 +204,25 @@ def _result_parts(result) -> tuple[dict, dict, dict]:
             raise InputError(f"only radtan cameras without image rotation can be saved; got {cam.model}")
         camera = {"K": cam.K, "dist": cam.dist, "image_size": cam.image_size}
         return camera, {}, {"result": kind, "rms_px": result.rms_px, "n_points": result.n_points}
+    if isinstance(result, StereoCalibration):
+        cl, cr = result.camera_left, result.camera_right
+        for cam in (cl, cr):
+            if cam.model != "radtan" or cam.rotation is not None:
+                raise InputError(f"only radtan cameras without image rotation can be saved; got {cam.model}")
+        camera = {
+            "K": cl.K,
+            "dist": cl.dist,
+            "image_size": cl.image_size,
+            "K_right": cr.K,
+            "dist_right": cr.dist,
+        }
+        entry = {
+            "result": kind,
+            "rms_px": result.rms_px,
+            "baseline_mm": result.baseline_mm,
+            "n_views": int(len(result.per_view_rms_px)),
+        }
+        return camera, {"T_right_left": result.T_right_left}, entry
     if isinstance(result, HandEyeResult):
         T = {"T_scope_cam": result.T_scope_cam, "T_tracker_grid": result.T_tracker_grid}
         d = result.diagnostics
@@ -209,8 +256,8 @@ def _result_parts(result) -> tuple[dict, dict, dict]:
         entry = {"result": kind, "loss": result.loss, "rms_mm": result.rms_mm, "n_frames": result.n_frames}
         return {}, T, entry
     raise InputError(
-        f"cannot make a calibration record from a {kind}; pass a CameraCalibration, HandEyeResult, "
-        "PivotResult or InvariantPointResult"
+        f"cannot make a calibration record from a {kind}; pass a CameraCalibration, StereoCalibration, "
+        "HandEyeResult, PivotResult or InvariantPointResult"
     )
 
 
@@ -221,12 +268,13 @@ def from_results(
 
     Parameters
     ----------
-    *results : CameraCalibration, HandEyeResult, PivotResult or InvariantPointResult
-        A camera calibration gives ``K``, ``dist``, ``image_size``; a hand-eye result ``T_scope_cam``
-        and ``T_tracker_grid``; a pivot ``T_tool_tip`` and ``T_tracker_pivot`` (translations: the tip
-        in the tool frame and the pivot in the tracker frame, as PLUS stores ``StylusTipToStylus``);
-        an invariant point ``T_scope_cam`` and ``T_tracker_point``. A later result's transform of the
-        same name replaces an earlier one's.
+    *results : CameraCalibration, StereoCalibration, HandEyeResult, PivotResult or InvariantPointResult
+        A camera calibration gives ``K``, ``dist``, ``image_size``; a stereo calibration the left
+        camera as those, the right as ``K_right``, ``dist_right``, and ``T_right_left``; a hand-eye
+        result ``T_scope_cam`` and ``T_tracker_grid``; a pivot ``T_tool_tip`` and ``T_tracker_pivot``
+        (translations: the tip in the tool frame and the pivot in the tracker frame, as PLUS stores
+        ``StylusTipToStylus``); an invariant point ``T_scope_cam`` and ``T_tracker_point``. A later
+        result's transform of the same name replaces an earlier one's.
     data_sha256 : str, optional
         Checksum of the data the results came from (e.g. ``endolab.io.session.session_checksum``).
     bound : mapping, optional

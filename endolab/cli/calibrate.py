@@ -1,6 +1,7 @@
 """``endolab calibrate PROCEDURE``: calibrate from recorded data, write a calibration file and a report.
 
-Procedures: ``camera`` (Zhang, from a folder of chessboard or ChArUco images), ``pivot`` (a tracked
+Procedures: ``camera`` (Zhang, from a folder of chessboard or ChArUco images), ``stereo`` (both
+cameras and ``T_right_left`` from pairs of images), ``pivot`` (a tracked
 tool's tip, from a recorded session or a pose file) and ``hand-eye`` (AX = XB from scope poses and camera
 pose files, or a folder of images posed by PnP with a camera calibration). The computation is
 :mod:`endolab.acquire.calibrate`; the file is written through :mod:`endolab.io.calibration_files`
@@ -49,6 +50,16 @@ AX = XB with the scope moving and the pattern still. --scope-poses: T_tracker_sc
 the camera), paired by order; or --images: one image per scope pose (natural name order), the pattern
 detected and posed by PnP with --camera's calibration (a chessboard must show all its corners).
 Writes T_scope_cam (camera to scope marker) and T_tracker_grid.
+"""
+
+_STEREO_EXAMPLES = """examples:
+  endolab calibrate stereo --left left/ --right right/ --chessboard 9x6 --square-mm 25 --out stereo.yml
+  endolab calibrate stereo --left frames/ --split side-by-side --charuco 5x7 --square-mm 40 \\
+      --marker-mm 20 --dictionary DICT_6X6_250 --out stereo.json --report stereo.html
+Pairs: --left and --right folders matched by sorted (natural) name, or one folder of frames holding
+both images (--split side-by-side: left half = left camera; top-bottom: top = left). The file holds the
+left camera as the camera, the right camera (endolab JSON "camera_right"; OpenCV M2/D2, with M1/D1/R/T
+as OpenCV's stereo sample) and T_right_left (left camera mm to right camera mm).
 """
 
 
@@ -176,6 +187,54 @@ def _hand_eye(args) -> int:
     return 0
 
 
+def _stereo(args) -> int:
+    from ..acquire.calibrate_stereo import calibrate_stereo_images
+
+    pattern = _pattern(args)
+    _check_outputs(args)
+    run = calibrate_stereo_images(
+        args.left,
+        pattern,
+        right=args.right,
+        split=args.split,
+        n_dist=args.n_dist,
+        progress=_progress(args, "detecting"),
+    )
+    _write(args, run)
+    return 0
+
+
+def _pattern_options(p, required: bool) -> None:
+    kind = p.add_mutually_exclusive_group(required=required)
+    kind.add_argument("--chessboard", metavar="COLSxROWS", help="chessboard of COLS x ROWS inner corners")
+    kind.add_argument("--charuco", metavar="SXxSY", help="ChArUco board of SX x SY squares")
+    p.add_argument("--square-mm", type=float, metavar="MM", help="side of a square (mm)")
+    p.add_argument("--marker-mm", type=float, metavar="MM", help="ChArUco: side of a marker (mm)")
+    p.add_argument("--dictionary", default="DICT_4X4_1000", help="ChArUco: ArUco dictionary (DICT_4X4_1000)")
+
+
+def _add_stereo(sub) -> None:
+    from ..acquire.calibrate_stereo import SPLITS
+
+    st = sub.add_parser(
+        "stereo",
+        help="stereo calibration (both cameras and T_right_left) from pairs of pattern images",
+        description="Calibrate a stereo scope's two cameras and their relative pose from pairs of images "
+        "of a chessboard or ChArUco board (OpenCV's stereoCalibrate after each camera alone).",
+        epilog=_STEREO_EXAMPLES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    st.add_argument("--left", required=True, metavar="DIR", help="left camera's images (or combined frames)")
+    st.add_argument("--right", metavar="DIR", help="right camera's images, paired by sorted name")
+    st.add_argument("--split", choices=SPLITS, help="--left holds combined frames split this way")
+    _pattern_options(st, required=True)
+    st.add_argument(
+        "--n-dist", type=int, choices=(0, 4, 5, 8), default=5, help="distortion coefficients per camera (5)"
+    )
+    _outputs(st)
+    st.set_defaults(func=_stereo)
+
+
 def _add_hand_eye(sub) -> None:
     from ..solvers.handeye import HAND_EYE_METHODS
 
@@ -281,10 +340,12 @@ def add_calibrate_commands(sub) -> None:
         description="Calibrate from recorded data. Each procedure writes a calibration file (format from "
         "the suffix) and, with --report, a PNG/HTML report: residuals per view, coverage, the Cramer-Rao "
         "bound of the achieved design, outliers.",
-        epilog="Run 'endolab calibrate PROCEDURE --help' for its options and examples.",
+        epilog="Procedures: camera, pivot, hand-eye (from pose files or images), stereo. Run 'endolab "
+        "calibrate PROCEDURE --help' for its options and examples.",
     )
     cal.set_defaults(func=lambda _args: (cal.print_help(sys.stderr), 2)[1])
     procs = cal.add_subparsers(dest="calibrate_action", metavar="PROCEDURE")
     _add_camera(procs)
     _add_pivot(procs)
     _add_hand_eye(procs)
+    _add_stereo(procs)

@@ -408,6 +408,8 @@ def calibrate_stereo(
     flags = cv2.CALIB_FIX_INTRINSIC if fix else cv2.CALIB_USE_INTRINSIC_GUESS
     if not fix and camera_left.dist.size == 8:
         flags |= cv2.CALIB_RATIONAL_MODEL
+    if not fix:  # the joint refinement keeps each camera's model: n_dist <= 4 has no k3, 0 no distortion
+        flags |= _mono_flags(min(camera_left.dist.size, camera_right.dist.size), False, False, False)
     criteria = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, check_count(max_iter, "max_iter"), 1e-12)
     ocv_obj, ocv_l = _as_cv(obj, img_l)
     _, ocv_r = _as_cv(obj, img_r)

@@ -163,7 +163,7 @@ def test_camera_bad_inputs_are_one_line_with_their_status_and_leave_nothing(tmp_
 
 
 def test_help_shows_an_example_per_procedure(capsys):
-    for proc in ("camera", "pivot", "hand-eye"):
+    for proc in ("camera", "pivot", "hand-eye", "stereo"):
         with pytest.raises(SystemExit):
             main(["calibrate", proc, "--help"])
         assert f"endolab calibrate {proc} --" in capsys.readouterr().out

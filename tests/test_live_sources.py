@@ -206,3 +206,87 @@ def test_paper_002_refuses_a_real_tracker_without_a_camera_or_a_rig(tmp_path):
     camera = SplitVideoSource(CaptureVideoSource(0), "side-by-side")
     with pytest.raises(InputError, match="needs its stereo calibration"):
         sources.acquire(Params(), "live", tracker_url="socket://127.0.0.1:9", camera=camera)
+
+
+# ---- paper 000: one camera, the recording plan's stills -------------------------------------------------
+
+
+def _paper_000_video(path, params):
+    """The stills the emulator path shows (rendered by the simulator, JPEG round-tripped as the
+    simulated camera's), one FFV1 frame each; returns the emulator path's observations."""
+    from endolab.experiments import oblique as ob
+
+    obs = list(ob.EmulatorSource(params).observations())
+    stills = [o.image for o in obs if o.kind == "still"]
+    h, w = stills[0].shape
+    with VideoFileWriter(path, 12.0, (w, h)) as vw:
+        for image in stills:
+            vw.write(image)
+    return obs
+
+
+@pytest.mark.slow
+def test_paper_000_live_takes_a_camera_with_the_emulator_as_tracker(tmp_path):
+    from endolab.experiments import oblique as ob
+
+    params = ob.Params(supersample=1)
+    obs = _paper_000_video(tmp_path / "scope.avi", params)
+    res = ob.run(params, "live", camera=CaptureVideoSource(str(tmp_path / "scope.avi"), backend="ffmpeg"))
+    live = res.trial.observations
+    assert [(o.kind, o.label) for o in live] == [(o.kind, o.label) for o in obs]
+    for a, b in zip(live, obs, strict=True):
+        np.testing.assert_array_equal(a.T_tracker_ems1, b.T_tracker_ems1)
+        if b.image is not None:
+            np.testing.assert_array_equal(a.image, b.image)  # FFV1 is lossless
+    ref = ob.run_trial(params, ob.RECORDED_TRIAL, exp3=True, source=ob.ListSource(obs)).calibration
+    cal, scope = res.trial.calibration, res.trial.scope
+    np.testing.assert_allclose(cal.o_ems1, ref.o_ems1)
+    np.testing.assert_allclose(cal.o_img("eq2"), ref.o_img("eq2"))
+    assert np.linalg.norm(cal.o_ems1 - scope.p_scope_rotcentre) < 1.0  # mm, against the simulated truth
+    assert np.linalg.norm(cal.o_img("eq2") - scope.rotation_centre_px) < 6.0  # px
+    assert len(res.exp3) > 0 and res.exp3["paper_px"].notna().any()
+
+
+class _PacedTracker:
+    """A tracker without a virtual clock (as a real device): constant poses, each poll timed."""
+
+    def __init__(self):
+        self.polls = []
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return None
+
+    def poll(self):
+        import time
+
+        self.polls.append(time.monotonic())
+        return type("Frame", (), {"pose": staticmethod(lambda name: np.eye(4))})()
+
+
+def test_paper_000_camera_source_paces_a_real_trackers_sweep_and_waits_for_each_trigger(tmp_path):
+    from endolab.experiments.oblique import CameraSource
+
+    path = _video(tmp_path / "v.avi", 2)
+    polls = [(10.0, "sweep", "sweep"), (10.05, "sweep", "sweep"), (11.0, "pose", "pose1")]
+    polls += [(12.0, "still", "pose2")]
+    triggered, tracker = [], _PacedTracker()
+    src = CameraSource(tracker, CaptureVideoSource(str(path)), polls, trigger=lambda *a: triggered.append(a))
+    obs = list(src.observations())
+    assert triggered == [("pose", "pose1"), ("still", "pose2")]
+    assert 0.04 <= tracker.polls[1] - tracker.polls[0] < 0.5  # the plan's sweep interval, in real time
+    assert obs[2].image is None and obs[3].image.shape == (H, W)  # gray, one frame per still
+    assert obs[3].truth is None and obs[0].t_s < obs[1].t_s
+
+
+def test_paper_000_live_refuses_a_real_tracker_without_a_camera(tmp_path):
+    from endolab.experiments import oblique as ob
+
+    with pytest.raises(InputError, match="needs the scope's camera too"):
+        ob.run(ob.Params(), "live", tracker_url="socket://127.0.0.1:9")
+    with pytest.raises(InputError, match="for source='live'"):
+        ob.run(ob.Params(), "simulate", camera=CaptureVideoSource(0))
+    with pytest.raises(InputError, match=r"\['plate'\] missing"):
+        ob.CameraSource(None, None, [], tool_names={"ems1": "a", "ems2": "b"})

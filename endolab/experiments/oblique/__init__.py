@@ -90,7 +90,9 @@ recorded calibration (:class:`RecordedCalibrationSource`); ``"live"`` plays the 
 emulator process and the real driver (:class:`EmulatorSource`, any :class:`Params`); ``"simulate"``
 simulates it directly (:class:`SimulatedSource`). To calibrate a real scope, :class:`LiveSource` takes
 a real tracker (e.g. :class:`endolab.acquire.LiveTrackerSource`) and camera and a trigger per image,
-and :class:`ObliqueScopeCalibration` consumes its observations with feedback at each step.
+and :class:`ObliqueScopeCalibration` consumes its observations with feedback at each step;
+``run(params, "live", camera=..., tracker_url=..., tools=...)`` takes the recording plan's stills from a
+camera (:func:`camera_source`; the tracker defaults to the emulator, with the simulated truth).
 
 Recorded session: ``endolab record-dataset 000 --out data/oblique_000`` runs the NDI emulator (Aurora
 profile, a virtual clock) on :func:`recording_scene`, records every poll through
@@ -135,6 +137,8 @@ from .equations import rotation_angle_circle as rotation_angle_circle
 from .equations import rotation_angle_screw as rotation_angle_screw
 from .findings import closing_note as closing_note
 from .findings import fidelity_items as fidelity_items
+from .live import CameraSource as CameraSource
+from .live import camera_source as camera_source
 from .params import ESTIMATORS as ESTIMATORS
 from .params import EXP3_PROTOCOLS as EXP3_PROTOCOLS
 from .params import PUBLISHED as PUBLISHED

@@ -10,6 +10,7 @@ import pandas as pd
 
 from ...errors import InputError
 from .calibration import Trial, run_trial
+from .live import camera_source
 from .params import EXP3_PLAN_FIELDS, EXP3_PROTOCOLS, EXP3_READING_FIELDS, Params
 from .readings import error_budget_summary, experiment3
 from .sources import (
@@ -80,7 +81,16 @@ class Results:
 
 
 def run(
-    params: Params | None = None, source: str = "recorded", *, session=None, progress: bool = False
+    params: Params | None = None,
+    source: str = "recorded",
+    *,
+    session=None,
+    progress: bool = False,
+    camera=None,
+    tracker_url: str | None = None,
+    tools=None,
+    tool_names=None,
+    trigger=None,
 ) -> Results:
     """The whole experiment from ``source``: the calibration, Tables 1-2, Fig. 7 and Fig. 8-9's data.
 
@@ -99,19 +109,31 @@ def run(
         (:class:`~.sources.RecordedCalibrationSource`); otherwise the session's own images are used.
         ``"live"``: the recording plan played through the NDI emulator process and the real driver
         (:class:`~.sources.EmulatorSource`, any ``params``; its stills rendered with 2 sub-samples, as
-        the recorded session's). ``"simulate"``: the same plan simulated directly. A real tracker and
-        camera are not driven by :func:`run`: use :class:`~.sources.LiveSource` with
-        :class:`~.calibration.ObliqueScopeCalibration`.
+        the recorded session's), or -- with ``camera`` -- the stills read from that camera and the
+        tracker at ``tracker_url`` (default: the emulator), :func:`~.live.camera_source`.
+        ``"simulate"``: the same plan simulated directly.
     session : str or Path or SessionSource, optional
         The recorded session (``"recorded"`` only).
     progress : bool
         A tqdm bar over the steps (on stderr).
+    camera : endolab.acquire.VideoSource, optional
+        ``"live"``: the scope's camera (e.g. :class:`~endolab.acquire.CaptureVideoSource` of a device
+        index, file or URL with its width/height/fps/fourcc/backend), one frame per still.
+    tracker_url : str, optional
+        ``"live"`` with ``camera``: a real tracker (serial path or ``socket://host:8765``).
+    tools : sequence of ToolSpec, optional
+        The real tracker's tools.
+    tool_names : dict, optional
+        Sensor -> tool name as the tracker reports them (default :data:`~.sources.TOOLS`).
+    trigger : callable, optional
+        ``trigger(kind, label)`` before each poll after the sweep of a real tracker (a pedal, ``input``).
 
     Returns
     -------
     Results
     """
-    params, observed = _observed(params, source, session)
+    live = {"camera": camera, "tracker_url": tracker_url, "tools": tools, "tool_names": tool_names}
+    params, observed = _observed(params, source, session, dict(live, trigger=trigger))
     steps = _Steps(progress)
     trial = run_trial(params, RECORDED_TRIAL, exp3=True, source=observed)
     steps.done()
@@ -148,7 +170,7 @@ def run(
     )
 
 
-def _observed(params: Params | None, source: str, session) -> tuple[Params, object]:
+def _observed(params: Params | None, source: str, session, live: dict) -> tuple[Params, object]:
     """The parameters to compute with and the source of the calibration trial (None: simulate it)."""
     params = Params() if params is None else params
     if not isinstance(params, Params):
@@ -165,6 +187,15 @@ def _observed(params: Params | None, source: str, session) -> tuple[Params, obje
         if all(getattr(p, k) == getattr(own, k) for k in EXP3_PLAN_FIELDS):
             return p, recorded
         return p, RecordedCalibrationSource(recorded, p)
+    if source != "live" and (live["camera"] is not None or live["tracker_url"]):
+        raise InputError(f"camera= and tracker_url= are for source='live'; got source={source!r}")
+    if source == "live" and live["camera"] is not None:
+        return params, camera_source(params, live.pop("camera"), **live)
+    if source == "live" and live["tracker_url"]:
+        raise InputError(
+            "a real tracker needs the scope's camera too: pass camera=CaptureVideoSource(...) "
+            "(endolab.acquire), or use tracker_url=None (the emulator)"
+        )
     if source == "live":
         return params, EmulatorSource(params.replace(supersample=2))  # rendered as the recorded session
     if source == "simulate":

@@ -275,7 +275,10 @@ def test_paper_000_camera_source_paces_a_real_trackers_sweep_and_waits_for_each_
     triggered, tracker = [], _PacedTracker()
     src = CameraSource(tracker, CaptureVideoSource(str(path)), polls, trigger=lambda *a: triggered.append(a))
     obs = list(src.observations())
-    assert triggered == [("pose", "pose1"), ("still", "pose2")]
+    assert triggered == [
+        ("pose1 (pose 1 of 1): set the scope, then go on",),
+        ("pose2 (still 1 of 1): set the scope, then go on",),
+    ]
     assert 0.04 <= tracker.polls[1] - tracker.polls[0] < 0.5  # the plan's sweep interval, in real time
     assert obs[2].image is None and obs[3].image.shape == (H, W)  # gray, one frame per still
     assert obs[3].truth is None and obs[0].t_s < obs[1].t_s
@@ -290,3 +293,12 @@ def test_paper_000_live_refuses_a_real_tracker_without_a_camera(tmp_path):
         ob.run(ob.Params(), "simulate", camera=CaptureVideoSource(0))
     with pytest.raises(InputError, match=r"\['plate'\] missing"):
         ob.CameraSource(None, None, [], tool_names={"ems1": "a", "ems2": "b"})
+
+
+def test_paper_001_refuses_live_saying_what_a_live_source_would_need():
+    from endolab.experiments import board_motion as bm
+
+    with pytest.raises(InputError, match=r"no live source yet.*tracker polled at every capture.*'recorded'"):
+        bm.run(bm.Params(), "live")
+    with pytest.raises(InputError, match=r"got 'replay'$"):
+        bm.run(bm.Params(), "replay")

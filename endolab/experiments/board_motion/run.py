@@ -117,11 +117,7 @@ def run(
             cal.camera, trials=range(min(params.n_trials, len(rs.trials))), layouts=params.layouts
         )
     else:
-        raise InputError(
-            f"source must be 'recorded' or 'simulate'; got {source!r} (paper 001 has no live source: it "
-            "needs a "
-            "tracked camera's video, which endolab does not capture for this experiment)"
-        )
+        raise InputError(_refusal(source))
     sigma = pixel_sigma_from(cal)
     trials = score_trials(params, proto, cal.camera, pixel_sigma_px=sigma, progress=progress)
     summary = summary_table(trials)
@@ -147,6 +143,22 @@ def run(
         pose_time_table(proto),
         corner_error_table(proto),
         sigma,
+    )
+
+
+def _refusal(source) -> str:
+    """Why ``source`` is refused; for ``"live"``, what a live paper-001 source still lacks."""
+    msg = f"source must be 'recorded' or 'simulate'; got {source!r}"
+    if source != "live":
+        return msg
+    return (
+        f"{msg}: paper 001 has no live source yet. One would need, for each layout (1-3) and each of "
+        "params.n_trials trials, a tracker polled at every capture of the endoscope-motion and "
+        "board-motion acquisitions (tools of the board, the scope and the reference, as recording_scene "
+        "names them), one camera frame per capture with its checkerboard corners detected, and "
+        "params.n_intrinsic_views camera-calibration views; endolab drives none of that from a tracker URL "
+        "and a camera for this paper. Use source='recorded' (data/board_motion_001, recorded through the "
+        "NDI emulator) or source='simulate'"
     )
 
 

@@ -2,8 +2,10 @@
 :func:`record_dataset` (the protocol through the NDI emulator process, the driver and the Recorder) and
 read back by :func:`load_session` (:class:`RecordedSession`); the recording's parameters
 (:func:`dataset_params`) and the scenes the emulator plays (:func:`recording_scene`). The
-``"simulate"`` source is :func:`~.simulation.simulate_protocol`; paper 001 has no live source (it needs
-a tracked camera's video, which endolab does not capture for this experiment).
+``"simulate"`` source is :func:`~.simulation.simulate_protocol`. Paper 001 has no live source yet:
+:func:`~.run.run` refuses ``"live"`` and says what one would need (per layout and trial, a tracker
+polled at every capture of both motions' acquisitions and a camera frame per capture, plus the
+camera-calibration views; papers 000 and 002 take a real camera and tracker).
 """
 
 from __future__ import annotations

@@ -5,7 +5,8 @@ file or URL).
 The tracker is the NDI emulator by default (polled on its virtual clock at the plan's scene times, the
 simulated truth attached), or a real one at ``tracker_url``: then step 1's sweep polls are paced in real
 time at the plan's rate and every later poll (Pose 1, the guidance polls, Pose 2, Experiment 3's stills)
-is taken when ``trigger(kind, label)`` returns (a foot pedal, ``input``). The observations feed
+is taken when ``trigger(prompt)`` returns (``input``, or a foot pedal's wait); ``prompt`` names the
+capture (``"pose1 (still 1 of 18): set the scope, then go on"``). The observations feed
 :class:`~.calibration.ObliqueScopeCalibration` exactly as the emulator's and the recorded session's do.
 """
 
@@ -47,7 +48,8 @@ class CameraSource:
         ``{"ems1": name, "ems2": name, "plate": name}`` as the tracker reports them (default
         :data:`~.sources.TOOLS`).
     trigger : callable, optional
-        ``trigger(kind, label)`` before each poll after the sweep, for a tracker without ``poll_at``.
+        ``trigger(prompt)`` before each poll after the sweep, for a tracker without ``poll_at``
+        (``input`` works); ``prompt`` names the capture and its count.
     truths : list of dict, optional
         Ground truth per poll (a simulated scene), attached to the observations.
     """
@@ -62,23 +64,25 @@ class CameraSource:
             raise InputError(f"truths has {len(truths)} entries for {len(self.polls)} polls")
         self.trigger, self.truths = trigger, truths
 
-    def _frame(self, t_s: float, kind: str, label: str, t0: float, t_first: float):
+    def _frame(self, i: int, t0: float):
+        t_s, kind, label = self.polls[i]
         poll_at = getattr(self.tracker, "poll_at", None)
         if poll_at is not None:
             return poll_at(t_s, margin_s=1e-7)  # just after the planned instant, as EmulatorSource
         if kind == "sweep":
-            time.sleep(max(0.0, t0 + (t_s - t_first) - time.monotonic()))
+            time.sleep(max(0.0, t0 + (t_s - self.polls[0][0]) - time.monotonic()))
         elif self.trigger is not None:
-            self.trigger(kind, label)
+            same = [j for j, p in enumerate(self.polls) if p[1] == kind]
+            n = same.index(i) + 1
+            self.trigger(f"{label} ({kind} {n} of {len(same)}): set the scope, then go on")
         return self.tracker.poll()
 
     def observations(self):
         """One :class:`~.sources.Observation` per planned poll, in order (a generator)."""
         with self.tracker, self.camera:
-            t0, t_first = time.monotonic(), self.polls[0][0] if self.polls else 0.0
-            paced = getattr(self.tracker, "poll_at", None) is None
+            t0, paced = time.monotonic(), getattr(self.tracker, "poll_at", None) is None
             for i, (t_s, kind, label) in enumerate(self.polls):
-                frame = self._frame(t_s, kind, label, t0, t_first)
+                frame = self._frame(i, t0)
                 img = _gray(self.camera.read().image) if kind == "still" else None
                 yield Observation(
                     kind,
@@ -117,7 +121,7 @@ def camera_source(
     tool_names : dict, optional
         Sensor -> tool name as the tracker reports them (default :data:`~.sources.TOOLS`).
     trigger : callable, optional
-        ``trigger(kind, label)`` before each poll after the sweep (real trackers only).
+        ``trigger(prompt)`` before each poll after the sweep (real trackers only; ``input`` works).
 
     Neither ``tracker`` nor ``tracker_url``: the NDI emulator (Aurora, the recording scene of
     ``params``, virtual clock) with the scene's ground truth attached to each observation.

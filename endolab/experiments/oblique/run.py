@@ -126,7 +126,7 @@ def run(
     tool_names : dict, optional
         Sensor -> tool name as the tracker reports them (default :data:`~.sources.TOOLS`).
     trigger : callable, optional
-        ``trigger(kind, label)`` before each poll after the sweep of a real tracker (a pedal, ``input``).
+        ``trigger(prompt)`` before each poll after the sweep of a real tracker (``input``, a pedal).
 
     Returns
     -------

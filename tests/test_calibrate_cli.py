@@ -16,18 +16,10 @@ from endolab.cli import main
 from endolab.cli.failures import EXIT
 from endolab.io.calibration_files import read_calibration
 from endolab.io.datasets import data_dir
+from tests.helpers.cli import one_error_line as _one_error_line
 
 RIGHT = data_dir() / "opencv_right_640x480"
 PIVOT = data_dir() / "mphy0026_pivot"
-
-
-def _one_error_line(capsys, *needles) -> str:
-    err = capsys.readouterr().err
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert len(lines) == 1 and "Traceback" not in err, err
-    for n in needles:
-        assert n in lines[0], lines[0]
-    return lines[0]
 
 
 # ---- camera ----------------------------------------------------------------------------------------

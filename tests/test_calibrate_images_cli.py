@@ -16,6 +16,7 @@ from endolab import se3
 from endolab.cli import main
 from endolab.cli.failures import EXIT
 from endolab.io.calibration_files import CalibrationRecord, read_calibration, write_calibration
+from tests.helpers.cli import one_error_line as _one_error_line
 
 K_TRUE = np.array([[600.0, 0.0, 321.0], [0.0, 600.0, 238.0], [0.0, 0.0, 1.0]])
 DIST_TRUE = np.array([-0.1, 0.02, 0.0, 0.0, 0.0])
@@ -55,15 +56,6 @@ def _scene(tmp_path, blank: bool = True):
     camera = tmp_path / "camera.json"
     write_calibration(CalibrationRecord(K=K_TRUE, dist=DIST_TRUE, image_size=(640, 480)), camera)
     return views, scope, camera
-
-
-def _one_error_line(capsys, *needles) -> str:
-    err = capsys.readouterr().err
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert len(lines) == 1 and "Traceback" not in err, err
-    for n in needles:
-        assert n in lines[0], lines[0]
-    return lines[0]
 
 
 def test_hand_eye_from_rendered_images_recovers_the_truth(scene, tmp_path, capsys):

@@ -15,6 +15,7 @@ from endolab import se3
 from endolab.cli import main
 from endolab.cli.failures import EXIT
 from endolab.io.calibration_files import read_calibration
+from tests.helpers.cli import one_error_line as _one_error_line
 
 K_L = np.array([[600.0, 0.0, 321.0], [0.0, 600.0, 238.0], [0.0, 0.0, 1.0]])
 K_R = np.array([[590.0, 0.0, 316.0], [0.0, 591.0, 243.0], [0.0, 0.0, 1.0]])
@@ -109,12 +110,3 @@ def test_stereo_bad_inputs(pairs, tmp_path, capsys):
     assert main(argv) == EXIT["computation"]
     _one_error_line(capsys, "found in both images of none of the 8 pairs")
     assert not out.exists() and not list(tmp_path.glob(".*tmp"))
-
-
-def _one_error_line(capsys, *needles) -> str:
-    err = capsys.readouterr().err
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert len(lines) == 1 and "Traceback" not in err, err
-    for n in needles:
-        assert n in lines[0], lines[0]
-    return lines[0]

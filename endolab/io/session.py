@@ -58,12 +58,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataError, InputError
-
-try:
-    import fcntl
-except ImportError:  # pragma: no cover - Windows: no flock; a live recording then reads as unfinished
-    fcntl = None
 from . import session_check as check
+from .session_lock import hold_writer_lock, recording_now, release_writer_lock
 from .tracking import TrackerFrame
 
 __all__ = [
@@ -289,7 +285,7 @@ class Recorder:
         self._made = [d for d in (root, *root.parents) if not d.exists()]  # removed again by discard()
         for sub in ("tracker/roms", "video/stills", "sync"):
             (self.path / sub).mkdir(parents=True)
-        self._lock = _hold_writer_lock(self.path)
+        self._lock = hold_writer_lock(self.path)
         self.flush_interval_s, self.flush_records = float(flush_interval_s), int(flush_records)
         self.segment_frames, self.jpeg_quality = int(segment_frames), int(jpeg_quality)
         self._files: dict[str, _AppendFile] = {}
@@ -480,7 +476,7 @@ class Recorder:
         self._last_flush = time.monotonic()
 
     def __del__(self):
-        _release(getattr(self, "_lock", None))  # a recorder nobody can reach writes no more
+        release_writer_lock(getattr(self, "_lock", None))  # a recorder nobody can reach writes no more
 
     def discard(self) -> None:
         """Close every file and delete the session folder: for a recording that never started.
@@ -493,7 +489,7 @@ class Recorder:
             v.close()
         self._files, self._video = {}, {}
         self.closed = True
-        _release(self._lock)
+        release_writer_lock(self._lock)
         self._lock = None
         shutil.rmtree(self.path, ignore_errors=True)
         for d in self._made:  # the --out folders this recorder made, deepest first, if still empty
@@ -541,40 +537,8 @@ class Recorder:
         (self.path / "CLOSED").touch()
         _fsync_dir(self.path)
         self.closed = True
-        _release(self._lock)
+        release_writer_lock(self._lock)
         self._lock = None
-
-
-def _hold_writer_lock(folder: Path):
-    """Hold an exclusive ``flock`` on the session folder while it is recorded (None without flock).
-
-    The kernel releases it when the recorder's process ends, however it ends: a reader that can take
-    the lock knows that a session left ``recording`` has no writer any more (:func:`recording_now`).
-    """
-    if fcntl is None:  # pragma: no cover - Windows
-        return None
-    fd = os.open(folder, os.O_RDONLY)
-    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # a new folder: nobody else holds it
-    return fd
-
-
-def _release(fd) -> None:
-    if fd is not None:
-        os.close(fd)  # closing the descriptor releases its flock
-
-
-def recording_now(folder: Path) -> bool:
-    """True when a live recorder holds the session folder's writer lock (False without flock)."""
-    if fcntl is None:  # pragma: no cover - Windows
-        return False
-    fd = os.open(folder, os.O_RDONLY)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
-    except BlockingIOError:
-        return True
-    finally:
-        os.close(fd)
-    return False
 
 
 def ending_of(exc: BaseException) -> str:

@@ -1,12 +1,13 @@
 """``endolab calibrate PROCEDURE``: calibrate from recorded data, write a calibration file and a report.
 
 Procedures: ``camera`` (Zhang, from a folder of chessboard or ChArUco images), ``stereo`` (both
-cameras and ``T_right_left`` from pairs of images), ``pivot`` (a tracked
-tool's tip, from a recorded session or a pose file) and ``hand-eye`` (AX = XB from scope poses and camera
-pose files, or a folder of images posed by PnP with a camera calibration). The computation is
-:mod:`endolab.acquire.calibrate`; the file is written through :mod:`endolab.io.calibration_files`
-(the format from ``--out``'s suffix or ``--format``), atomically, and only after the calibration
-succeeded; the outputs are checked before any work, so a bad ``--out`` fails at once. The report
+cameras and ``T_right_left`` from pairs of images), ``pivot`` (a tracked tool's tip, from a recorded
+session or a pose file), ``hand-eye`` (AX = XB from scope poses and camera pose files, or a folder of
+images posed by PnP with a camera calibration) and ``invariant-point`` (paper 002's hand-eye from a
+fixed dot triangulated in the camera). The computation is :mod:`endolab.acquire.calibrate` and its
+``calibrate_*`` siblings; the file is written through :mod:`endolab.io.calibration_files` (the format
+from ``--out``'s suffix or ``--format``), atomically, and only after the calibration succeeded; the
+outputs are checked before any work, so a bad ``--out`` fails at once. The report
 (``--report x.html``: the page and ``x.png``; or ``--report x.png``) shows residuals per view, the
 coverage of the pose space, the Cramér-Rao bound of the achieved design and the flagged outliers.
 """
@@ -60,6 +61,18 @@ Pairs: --left and --right folders matched by sorted (natural) name, or one folde
 both images (--split side-by-side: left half = left camera; top-bottom: top = left). The file holds the
 left camera as the camera, the right camera (endolab JSON "camera_right"; OpenCV M2/D2, with M1/D1/R/T
 as OpenCV's stereo sample) and T_right_left (left camera mm to right camera mm).
+"""
+
+_INVARIANT_EXAMPLES = """examples:
+  endolab calibrate invariant-point --scope-poses scope.csv --tool scope --points dot_left.csv \\
+      --out handeye.json --report handeye.html
+  endolab calibrate invariant-point --scope-poses scope.seq.mha --points dot.npy --loss cauchy --out he.tfm
+Paper 002's hand-eye: a fixed dot triangulated in the (left) camera while the scope moves around it.
+--scope-poses: T_tracker_scope per frame (NDI .csv, .seq.mha, a folder of 4x4 files or a glob of them);
+--points: the dot in the camera per frame (mm; .csv/.txt of x,y,z rows, or an (N, 3) .npy), paired by
+order; NaN or empty cells mark a frame without the dot. Writes T_scope_cam (camera to scope marker) and
+T_tracker_point (the dot in the tracker frame, as a translation). The Cramer-Rao bound uses the point
+noise of --sigma-point-mm (default: estimated from the residuals).
 """
 
 
@@ -204,6 +217,48 @@ def _stereo(args) -> int:
     return 0
 
 
+def _invariant_point(args) -> int:
+    from ..acquire.calibrate import load_tool_poses
+    from ..acquire.calibrate_points import calibrate_invariant_point
+    from ..io.calibration_inputs import files_sha256, read_points
+
+    _check_outputs(args)
+    scope = load_tool_poses(poses=args.scope_poses, tool=args.tool)
+    points = read_points(args.points)
+    run = calibrate_invariant_point(
+        scope,
+        points,
+        loss=args.loss,
+        sigma_point_mm=args.sigma_point_mm,
+        tracker_sigma=(args.sigma_trans_mm, args.sigma_rot_rad),
+        data_sha256=files_sha256([args.points]),
+    )
+    _write(args, run)
+    return 0
+
+
+def _add_invariant_point(sub) -> None:
+    from ..solvers.invariant_point import LOSSES
+
+    ip = sub.add_parser(
+        "invariant-point",
+        help="hand-eye calibration from a fixed dot triangulated while the scope moves (paper 002)",
+        description="Find T_scope_cam and the dot's position in the tracker frame from the tracked scope's "
+        "poses and the dot's position in the camera per frame (Levenberg-Marquardt on paper 002's Eq. 3).",
+        epilog=_INVARIANT_EXAMPLES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    ip.add_argument("--scope-poses", required=True, metavar="PATH", help="T_tracker_scope per frame")
+    ip.add_argument("--tool", metavar="NAME", help="the scope's tool name in --scope-poses, if several")
+    ip.add_argument("--points", required=True, metavar="FILE", help="the dot in the camera per frame (mm)")
+    ip.add_argument("--loss", choices=LOSSES, default="linear", help="robust loss; not linear: drop outliers")
+    ip.add_argument("--sigma-point-mm", type=float, help="point noise for the bound (default: residuals)")
+    ip.add_argument("--sigma-trans-mm", type=float, default=0.0, help="tracker noise for the bound (0)")
+    ip.add_argument("--sigma-rot-rad", type=float, default=0.0, help="tracker noise for the bound (0)")
+    _outputs(ip)
+    ip.set_defaults(func=_invariant_point)
+
+
 def _pattern_options(p, required: bool) -> None:
     kind = p.add_mutually_exclusive_group(required=required)
     kind.add_argument("--chessboard", metavar="COLSxROWS", help="chessboard of COLS x ROWS inner corners")
@@ -333,14 +388,15 @@ def _add_pivot(sub) -> None:
 
 
 def add_calibrate_commands(sub) -> None:
-    """Add ``calibrate camera|pivot|hand-eye`` to the sub-command parsers ``sub``."""
+    """Add ``calibrate camera|pivot|hand-eye|stereo|invariant-point`` to the sub-command parsers ``sub``."""
     cal = sub.add_parser(
         "calibrate",
         help="calibrate a camera or a tracked tool; write a calibration file and a report",
         description="Calibrate from recorded data. Each procedure writes a calibration file (format from "
         "the suffix) and, with --report, a PNG/HTML report: residuals per view, coverage, the Cramer-Rao "
         "bound of the achieved design, outliers.",
-        epilog="Procedures: camera, pivot, hand-eye (from pose files or images), stereo. Run 'endolab "
+        epilog="Procedures: camera, pivot, hand-eye (from pose files or images), stereo, invariant-point "
+        "(paper 002's hand-eye from a fixed dot). Run 'endolab "
         "calibrate PROCEDURE --help' for its options and examples.",
     )
     cal.set_defaults(func=lambda _args: (cal.print_help(sys.stderr), 2)[1])
@@ -349,3 +405,4 @@ def add_calibrate_commands(sub) -> None:
     _add_pivot(procs)
     _add_hand_eye(procs)
     _add_stereo(procs)
+    _add_invariant_point(procs)

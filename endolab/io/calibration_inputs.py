@@ -9,6 +9,11 @@ natural name order (``img2`` before ``img10``). Poses of one tool, mm, ``T_track
 * an NDI-style CSV (:func:`endolab.io.seqfile.read_ndi_csv`);
 * a PLUS sequence file ``.seq.mha`` (:func:`endolab.io.seqfile.read_seq_mha`).
 
+Points (a point per frame, e.g. the invariant dot triangulated in the camera, mm): a ``.csv`` or
+``.txt`` of three numbers a row (comma or whitespace separated; a header line of names and empty
+cells, read as NaN, are allowed) or a ``.npy`` array of shape (N, 3) (:func:`read_points`,
+:func:`write_points`).
+
 Poses that are not valid (a missing tool, an invalid transform) come back as NaN, so a caller can see
 how many were dropped; every failure is an :class:`~endolab.errors.InputError` or
 :class:`~endolab.errors.DataError` whose message names the file and says what to change.
@@ -33,6 +38,9 @@ __all__ = [
     "files_sha256",
     "ToolPoses",
     "read_tool_poses",
+    "POINT_SUFFIXES",
+    "read_points",
+    "write_points",
 ]
 
 #: Suffixes (lower case) of the files an image folder is read from.
@@ -225,3 +233,84 @@ def read_tool_poses(path, tool: str | None = None) -> ToolPoses:
         f"{path}: cannot read poses from a {path.suffix or 'suffix-less'} file; use an NDI-style .csv, a "
         "PLUS .seq.mha, or a folder of 4x4 matrix files"
     )
+
+
+#: Suffixes of the files :func:`read_points` reads.
+POINT_SUFFIXES = (".csv", ".txt", ".npy")
+
+
+def _point_rows(path: Path) -> np.ndarray:
+    rows = []
+    for k, line in enumerate(path.read_text(errors="replace").splitlines(), 1):
+        cells = [c.strip() for c in re.split(r"[,;\s]+" if "," not in line else r",", line.strip())]
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        try:
+            rows.append([float(c) if c else np.nan for c in cells])
+        except ValueError:
+            if rows or k > 1:
+                raise DataError(f"{path} line {k} is not three numbers: {line.strip()[:60]!r}") from None
+            continue  # a header line of column names
+        if len(rows[-1]) != 3:
+            raise DataError(
+                f"{path} line {k} has {len(rows[-1])} values; a points file has 3 a row (x, y, z mm)"
+            )
+    return np.array(rows, float).reshape(-1, 3)
+
+
+def read_points(path) -> np.ndarray:
+    """A point per frame (mm), shape (N, 3), from a ``.csv``/``.txt`` or a ``.npy`` file; NaN where missing.
+
+    Raises
+    ------
+    InputError
+        Missing file or unknown suffix.
+    DataError
+        A row that is not three numbers, an array that is not (N, 3), or a file with no point.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path} does not exist; pass --points FILE (.csv, .txt or .npy of x, y, z mm)")
+    suffix = path.suffix.lower()
+    if suffix not in POINT_SUFFIXES:
+        raise InputError(
+            f"{path}: cannot read points from a {suffix or 'suffix-less'} file; use .csv, .txt or .npy"
+        )
+    if suffix == ".npy":
+        try:
+            P = np.load(path, allow_pickle=False)
+        except (ValueError, OSError) as exc:
+            raise DataError(f"{path} is not a readable .npy array ({exc})") from None
+        if P.ndim != 2 or P.shape[1] != 3 or not np.issubdtype(P.dtype, np.number):
+            raise DataError(f"{path} holds an array of shape {P.shape}; points are (N, 3) numbers (mm)")
+        P = P.astype(float)
+    else:
+        P = _point_rows(path)
+    if len(P) == 0:
+        raise DataError(f"{path} holds no points; write one x, y, z row (mm) per frame")
+    return P
+
+
+def write_points(path, points) -> Path:
+    """Write points (N, 3) mm as ``.csv`` (header ``x_mm,y_mm,z_mm``; NaN as an empty cell), ``.txt`` or
+    ``.npy``, atomically (a temporary file, then rename); a ``.txt`` writes NaN as ``nan``."""
+    import os
+
+    path = Path(path)
+    P = np.asarray(points, float)
+    if P.ndim != 2 or P.shape[1] != 3:
+        raise InputError(f"points must be (N, 3); got shape {P.shape}")
+    suffix = path.suffix.lower()
+    if suffix not in POINT_SUFFIXES:
+        raise InputError(f"{path}: points are written as .csv, .txt or .npy")
+    tmp = path.with_name(f".{path.name}.tmp{suffix}")
+    if suffix == ".npy":
+        np.save(tmp, P)
+    else:
+        sep = "," if suffix == ".csv" else " "
+        nan = "" if suffix == ".csv" else "nan"
+        cells = [sep.join(nan if not np.isfinite(v) else repr(float(v)) for v in row) for row in P]
+        head = ["x_mm,y_mm,z_mm"] if suffix == ".csv" else []
+        tmp.write_text("\n".join(head + cells) + "\n")
+    os.replace(tmp, path)
+    return path

@@ -83,6 +83,10 @@ def test_invariant_point_robust_loss_flags_a_glitch_and_missing_dots_are_dropped
     rec = read_calibration(out)
     assert rec.provenance["n_frames_incomplete"] == 1 and rec.provenance["n_outliers"] >= 1
     assert json.dumps(rec.provenance["solvers"][0]["loss"]) == '"cauchy"'
+    tfm = tmp_path / "he.tfm"  # an ITK file holds one transform: a one-line input error, nothing written
+    assert main([*argv, "--out", str(tfm), "--quiet"]) == EXIT["input"]
+    _one_error_line(capsys, "holds 2 transforms", "--transform")
+    assert not tfm.exists()
 
 
 def test_invariant_point_bad_inputs_are_one_line_and_leave_nothing(tmp_path, capsys, session):

@@ -66,13 +66,14 @@ as OpenCV's stereo sample) and T_right_left (left camera mm to right camera mm).
 _INVARIANT_EXAMPLES = """examples:
   endolab calibrate invariant-point --scope-poses scope.csv --tool scope --points dot_left.csv \\
       --out handeye.json --report handeye.html
-  endolab calibrate invariant-point --scope-poses scope.seq.mha --points dot.npy --loss cauchy --out he.tfm
+  endolab calibrate invariant-point --scope-poses scope.seq.mha --points dot.npy --loss cauchy --out he.json
 Paper 002's hand-eye: a fixed dot triangulated in the (left) camera while the scope moves around it.
 --scope-poses: T_tracker_scope per frame (NDI .csv, .seq.mha, a folder of 4x4 files or a glob of them);
 --points: the dot in the camera per frame (mm; .csv/.txt of x,y,z rows, or an (N, 3) .npy), paired by
 order; NaN or empty cells mark a frame without the dot. Writes T_scope_cam (camera to scope marker) and
 T_tracker_point (the dot in the tracker frame, as a translation). The Cramer-Rao bound uses the point
-noise of --sigma-point-mm (default: estimated from the residuals).
+noise of --sigma-point-mm (default: estimated from the residuals). For Slicer: endolab convert he.json
+T_scope_cam.tfm --transform T_scope_cam (an ITK file holds one transform).
 """
 
 

@@ -43,7 +43,8 @@ Cramer-Rao bound uses the tracker noise of --sigma-trans-mm and --sigma-rot-rad.
 _HANDEYE_EXAMPLES = """examples:
   endolab calibrate hand-eye --scope-poses 'views/calib.tracking.*.4x4' \\
       --camera-poses 'views/calib.left.camera.*.4x4' --out handeye.json --report handeye.html
-  endolab calibrate hand-eye --scope-poses scope.csv --tool scope --camera-poses T_cam_grid/ --out he.tfm
+  endolab calibrate hand-eye --scope-poses scope.csv --tool scope --camera-poses T_cam_grid/ --out he.json
+  endolab convert he.json T_scope_cam.tfm --transform T_scope_cam   # one transform, for 3D Slicer
   endolab calibrate hand-eye --scope-poses scope.csv --images views/ --camera camera.json \
       --charuco 5x7 --square-mm 40 --marker-mm 20 --dictionary DICT_6X6_250 --out he.json
 AX = XB with the scope moving and the pattern still. --scope-poses: T_tracker_scope per view (NDI .csv,

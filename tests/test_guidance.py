@@ -168,3 +168,56 @@ def test_guided_user_needs_fewer_poses_than_random_user_on_16_of_20_seeds():
     # the stop is on the prediction; the achieved error at the stop is of the same order
     assert summary.loc["guided", "achieved_tip_mm_median"] < 3 * ga.TOLERANCE_MM
     assert summary.loc["random", "achieved_tip_mm_median"] < 3 * ga.TOLERANCE_MM
+
+
+def test_session_steps_match_run_session_and_say_what_to_do():
+    steps = list(ga.session_steps("guided", 7, tolerance_mm=0.3))
+    r = ga.run_session("guided", 7, tolerance_mm=0.3)
+    assert [s["predicted_tip_mm"] for s in steps] == r["predicted_history_mm"]
+    assert steps[-1]["n_poses"] == r["n_poses"] and steps[-1]["estimate_error_mm"] == r["achieved_tip_mm"]
+    assert steps[-1]["stop"] and not any(s["stop"] for s in steps[:-1])
+    assert steps[-1]["instruction"].startswith("stop: the predicted tip error")
+    assert all(re.search(r"about \d+ ?(°|deg|mm)", s["instruction"]) for s in steps[:-1])
+    assert all(s["T_tracker_cam"].shape == (s["n_poses"], 4, 4) for s in steps)
+    table = ga.steps_table(steps)
+    assert list(table.n_poses) == list(range(ga.N_INITIAL, r["n_poses"] + 1))
+    with pytest.raises(InputError, match="strategy"):
+        ga.session_steps("lazy", 0)  # checked when called, not when first iterated
+    with pytest.raises(InputError, match="session_steps"):
+        ga.steps_table([])
+
+
+def test_random_session_steps_ask_for_any_pose():
+    steps = list(ga.session_steps("random", 1, tolerance_mm=0.5, max_poses=6))
+    assert steps[0]["instruction"] == "take another pose anywhere in the admissible range"
+    assert math.isnan(steps[0]["predicted_after_mm"])
+    assert steps[-1]["stop"] and steps[-1]["n_poses"] <= 6
+
+
+def test_rendered_view_detects_the_corners_near_the_truth():
+    step = next(iter(ga.session_steps("guided", 3)))
+    view = ga.render_view(step["T_tracker_scope_true"][-1])
+    assert view["detection"].n_corners == len(ga.BOARD.points_grid)
+    assert view["corner_rms_px"] < 0.5
+    with pytest.raises(InputError, match="4 x 4"):
+        ga.render_view(np.eye(3))
+
+
+def test_guidance_figures_draw_the_history_and_the_poses():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from endolab.plotting.guidance import plot_error_history, plot_poses_3d
+
+    steps = list(ga.session_steps("guided", 7, tolerance_mm=0.3))
+    ax = plot_error_history(ga.steps_table(steps), tolerance_mm=0.3, label="guided")
+    assert any(line.get_label() == "tolerance" for line in ax.get_lines())
+    ax3 = plot_poses_3d(steps[-1]["T_tracker_cam"], steps[-1]["pattern_points_tracker"])
+    assert ax3.name == "3d"
+    with pytest.raises(InputError, match="n_poses"):
+        plot_error_history({"predicted_tip_mm": [1.0]}, tolerance_mm=0.3)
+    with pytest.raises(InputError):
+        plot_poses_3d(np.zeros((0, 4, 4)), np.zeros((3, 3)))
+    plt.close("all")

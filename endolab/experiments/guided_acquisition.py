@@ -62,6 +62,7 @@ from ..camera import project_points
 from ..errors import EndolabError, InputError
 from ..sim.error_maps import pooled_pose_noise
 from ..sim.motions import physiological_tremor
+from ..sim.render import render_pattern
 from ..sim.trackers import OpticalTracker
 from ..solvers.guidance import Workspace, hand_eye_guidance, pose_information, predicted_tip_error_mm
 from ..solvers.handeye import CornerObservations, PoseNoise, solve_hand_eye
@@ -74,7 +75,10 @@ __all__ = [
     "STRATEGIES",
     "WORKSPACE",
     "noise_model",
+    "session_steps",
     "run_session",
+    "steps_table",
+    "render_view",
     "compare_strategies",
     "comparison_summary",
 ]
@@ -223,6 +227,125 @@ def _predicted(sess: _Session, noise: PoseNoise, X_hat, Y_hat) -> float:
     return predicted_tip_error_mm(S.sum(0), X_hat)
 
 
+def session_steps(
+    strategy: str,
+    seed: int,
+    *,
+    tolerance_mm: float = TOLERANCE_MM,
+    max_poses: int = MAX_POSES,
+    resolve_every: int = 1,
+):
+    """One simulated acquisition, step by step: a record after every pose count from ``N_INITIAL``.
+
+    The session of :func:`run_session` (which consumes this generator), exposed as it goes: after each
+    accepted pose, the predicted tip error of the current estimate, its achieved error against the
+    truth, what the user is told to do next and the poses taken so far.
+
+    Parameters
+    ----------
+    strategy, seed, tolerance_mm, max_poses, resolve_every
+        As :func:`run_session`.
+
+    Yields
+    ------
+    dict
+        ``n_poses``; ``predicted_tip_mm`` (the CRLB formula at the current estimate, mm);
+        ``achieved_tip_mm`` (``|t_est - t_true|`` of ``T_scope_cam``, mm; NaN where the estimate was
+        not re-solved at this pose) and ``estimate_error_mm`` (the same for the latest estimate, never
+        NaN); ``reached`` (predicted <= tolerance on a fresh estimate); ``stop`` (the last record);
+        ``instruction`` (what to do next, in words); ``predicted_after_mm`` (the guidance's predicted
+        error after the recommended move; NaN for the random user and at the stop);
+        ``T_tracker_scope`` (n_poses, 4, 4, the tracker's measurements), ``T_tracker_scope_true``
+        (n_poses, 4, 4), ``corners_px`` (the last pose's noisy corners, (N, 2) px), ``T_scope_cam`` (the
+        current estimate), ``T_tracker_cam`` (the measured poses through the estimate, (n_poses, 4, 4)),
+        ``pattern_points_tracker`` (the pattern's points through the estimated ``T_tracker_grid``,
+        (M, 3) mm) and ``tolerance_mm``.
+    """
+    _check_session_args(strategy, tolerance_mm, max_poses, resolve_every)
+    return _steps(strategy, int(seed), float(tolerance_mm), int(max_poses), int(resolve_every))
+
+
+def _steps(strategy: str, seed: int, tolerance_mm: float, max_poses: int, resolve_every: int):
+    X, _ = _truth()
+    noise = noise_model()
+    sess = _Session(seed)
+    init_rng = np.random.default_rng([seed, 3])  # the same first poses for both users
+    while len(sess.A_meas) < N_INITIAL:
+        _random_user(sess, init_rng)
+    user_rng = np.random.default_rng([seed, 4 + STRATEGIES.index(strategy)])
+    est = sess.solve(noise)
+    X_hat, Y_hat, fresh = est.T_scope_cam, est.T_tracker_grid, True
+    while True:
+        pred = _predicted(sess, noise, X_hat, Y_hat)
+        n = len(sess.A_meas)
+        stop = (pred <= tolerance_mm and fresh) or n >= max_poses
+        if pred <= tolerance_mm and not stop:  # confirm on a fresh estimate before stopping
+            X_hat, Y_hat, fresh = _resolve(sess, noise, X_hat, Y_hat)
+            continue
+        g = None
+        if not stop and strategy == "guided":
+            g = hand_eye_guidance(
+                np.array(sess.A_meas),
+                X_hat,
+                Y_hat,
+                tracker_noise=noise,
+                workspace=WORKSPACE,
+                pixel_sigma_px=CORNER_SIGMA_PX,
+                tolerance_mm=tolerance_mm,
+                rotations_deg=ROTATIONS_DEG,
+                translations_mm=TRANSLATIONS_MM,
+                rolls_deg=ROLLS_DEG,
+            )
+        err = float(se3.trans_err_mm(X_hat, X))
+        yield {
+            "n_poses": n,
+            "predicted_tip_mm": float(pred),
+            "achieved_tip_mm": err if fresh else math.nan,
+            "estimate_error_mm": err,
+            "reached": bool(pred <= tolerance_mm and fresh),
+            "stop": bool(stop),
+            "instruction": _step_instruction(g, stop, pred, tolerance_mm, n),
+            "predicted_after_mm": float(g.predicted_after_mm) if g is not None else math.nan,
+            "T_tracker_scope": np.array(sess.A_meas),
+            "T_tracker_scope_true": np.array(sess.A_true),
+            "corners_px": sess.uv[-1].copy(),
+            "T_scope_cam": X_hat.copy(),
+            "T_tracker_cam": np.array(sess.A_meas) @ X_hat,
+            "pattern_points_tracker": se3.transform_points(Y_hat, BOARD.points_grid),
+            "tolerance_mm": float(tolerance_mm),
+        }
+        if stop:
+            return
+        if g is not None:
+            _execute(sess, user_rng, g)
+        else:
+            _random_user(sess, user_rng)
+        fresh = False
+        if len(sess.A_meas) % resolve_every == 0:
+            X_hat, Y_hat, fresh = _resolve(sess, noise, X_hat, Y_hat)
+
+
+def _step_instruction(g, stop: bool, pred: float, tolerance_mm: float, n: int) -> str:
+    if stop and pred <= tolerance_mm:
+        return f"stop: the predicted tip error {pred:.3f} mm is within the tolerance {tolerance_mm:g} mm"
+    if stop:
+        return f"stop: {n} poses, the cap; the predicted tip error {pred:.3f} mm is above the tolerance"
+    if g is None:
+        return "take another pose anywhere in the admissible range"
+    return str(g.instruction)
+
+
+def _check_session_args(strategy, tolerance_mm, max_poses, resolve_every) -> None:
+    if strategy not in STRATEGIES:
+        raise InputError(f"strategy must be one of {STRATEGIES}; got {strategy!r}")
+    if isinstance(max_poses, bool) or int(max_poses) != max_poses or max_poses <= N_INITIAL:
+        raise InputError(f"max_poses must be an integer > {N_INITIAL}; got {max_poses!r}")
+    if isinstance(resolve_every, bool) or int(resolve_every) != resolve_every or resolve_every < 1:
+        raise InputError(f"resolve_every must be a positive integer; got {resolve_every!r}")
+    if not (isinstance(tolerance_mm, (int, float)) and math.isfinite(tolerance_mm) and tolerance_mm > 0):
+        raise InputError(f"tolerance_mm must be a positive tip error in mm; got {tolerance_mm!r}")
+
+
 def run_session(
     strategy: str,
     seed: int,
@@ -254,64 +377,84 @@ def run_session(
         stop, ``predicted_history_mm`` and ``achieved_history_mm`` (lists, one entry per pose count from
         ``N_INITIAL``; achieved is NaN where no solve was made).
     """
-    if strategy not in STRATEGIES:
-        raise InputError(f"strategy must be one of {STRATEGIES}; got {strategy!r}")
-    if isinstance(max_poses, bool) or int(max_poses) != max_poses or max_poses <= N_INITIAL:
-        raise InputError(f"max_poses must be an integer > {N_INITIAL}; got {max_poses!r}")
-    if isinstance(resolve_every, bool) or int(resolve_every) != resolve_every or resolve_every < 1:
-        raise InputError(f"resolve_every must be a positive integer; got {resolve_every!r}")
-    if not (isinstance(tolerance_mm, (int, float)) and math.isfinite(tolerance_mm) and tolerance_mm > 0):
-        raise InputError(f"tolerance_mm must be a positive tip error in mm; got {tolerance_mm!r}")
-    X, _ = _truth()
-    noise = noise_model()
-    sess = _Session(seed)
-    init_rng = np.random.default_rng([seed, 3])  # the same first poses for both users
-    while len(sess.A_meas) < N_INITIAL:
-        _random_user(sess, init_rng)
-    user_rng = np.random.default_rng([seed, 4 + STRATEGIES.index(strategy)])
-    est = sess.solve(noise)
-    X_hat, Y_hat, fresh = est.T_scope_cam, est.T_tracker_grid, True
-    pred_hist, ach_hist = [], []
-    while True:
-        pred = _predicted(sess, noise, X_hat, Y_hat)
-        pred_hist.append(pred)
-        ach_hist.append(float(se3.trans_err_mm(X_hat, X)) if fresh else math.nan)
-        n = len(sess.A_meas)
-        if (pred <= tolerance_mm and fresh) or n >= max_poses:
-            break
-        if pred <= tolerance_mm:  # confirm on a fresh estimate before stopping
-            X_hat, Y_hat, fresh = _resolve(sess, noise, X_hat, Y_hat)
-            pred_hist.pop(), ach_hist.pop()
-            continue
-        if strategy == "guided":
-            g = hand_eye_guidance(
-                np.array(sess.A_meas),
-                X_hat,
-                Y_hat,
-                tracker_noise=noise,
-                workspace=WORKSPACE,
-                pixel_sigma_px=CORNER_SIGMA_PX,
-                tolerance_mm=tolerance_mm,
-                rotations_deg=ROTATIONS_DEG,
-                translations_mm=TRANSLATIONS_MM,
-                rolls_deg=ROLLS_DEG,
-            )
-            _execute(sess, user_rng, g)
-        else:
-            _random_user(sess, user_rng)
-        fresh = False
-        if len(sess.A_meas) % resolve_every == 0:
-            X_hat, Y_hat, fresh = _resolve(sess, noise, X_hat, Y_hat)
+    steps = list(
+        session_steps(
+            strategy, seed, tolerance_mm=tolerance_mm, max_poses=max_poses, resolve_every=resolve_every
+        )
+    )
+    last = steps[-1]
     return {
         "strategy": strategy,
         "seed": int(seed),
-        "n_poses": len(sess.A_meas),
-        "reached": bool(pred <= tolerance_mm),
-        "predicted_tip_mm": float(pred),
-        "achieved_tip_mm": float(se3.trans_err_mm(X_hat, X)),
-        "predicted_history_mm": pred_hist,
-        "achieved_history_mm": ach_hist,
+        "n_poses": last["n_poses"],
+        "reached": bool(last["predicted_tip_mm"] <= tolerance_mm),
+        "predicted_tip_mm": last["predicted_tip_mm"],
+        "achieved_tip_mm": last["estimate_error_mm"],
+        "predicted_history_mm": [r["predicted_tip_mm"] for r in steps],
+        "achieved_history_mm": [r["achieved_tip_mm"] for r in steps],
     }
+
+
+def render_view(T_tracker_scope_true, *, noise_sigma_dn: float = 2.0, seed: int = 0) -> dict:
+    """The simulated camera's image of the pattern at a true scope pose, and its detected corners.
+
+    What the live view would show at that pose: the session's chessboard rendered through the true
+    camera (:func:`endolab.sim.render.render_pattern`, with sensor noise), detected by the chessboard
+    detector, beside the corners projected through the true camera (the truth).
+
+    Parameters
+    ----------
+    T_tracker_scope_true : array_like, shape (4, 4)
+        A true scope pose, e.g. a row of a :func:`session_steps` record's ``T_tracker_scope_true``.
+    noise_sigma_dn : float
+        Sensor noise of the render (grey levels).
+    seed : int
+        Seed of the sensor noise.
+
+    Returns
+    -------
+    dict
+        ``image`` (H, W) uint8, ``detection`` (:class:`endolab.patterns.Detection`), ``truth_px``
+        (the true projection nearest each detected corner, (N, 2) px; by position, since a
+        chessboard's labels are ambiguous under a half turn) and ``corner_rms_px`` (detected against
+        true, px).
+    """
+    X, Y = _truth()
+    A = np.asarray(T_tracker_scope_true, dtype=float)
+    if A.shape != (4, 4) or not np.isfinite(A).all():
+        raise InputError(f"T_tracker_scope_true must be one finite 4 x 4 pose; got shape {A.shape}")
+    T_cam_grid = se3.inv(X) @ se3.inv(A) @ Y
+    image = render_pattern(
+        BOARD, SCOPE.camera, T_cam_grid, noise_sigma_dn=noise_sigma_dn, rng=np.random.default_rng(seed)
+    )
+    det = BOARD.detect(image)
+    every = project_points(se3.transform_points(T_cam_grid, BOARD.points_grid), SCOPE.camera)
+    # nearest true corner: a chessboard's labels are ambiguous under a half turn, its positions are not
+    d2 = np.sum((det.image_points[:, None, :] - every[None, :, :]) ** 2, axis=2)
+    truth = every[np.argmin(d2, axis=1)]
+    rms = float(np.sqrt(np.mean(np.min(d2, axis=1))))
+    return {"image": image, "detection": det, "truth_px": truth, "corner_rms_px": rms}
+
+
+def steps_table(steps) -> pd.DataFrame:
+    """The scalar columns of :func:`session_steps`' records, one row per pose count.
+
+    Parameters
+    ----------
+    steps : sequence of dict
+        Records of :func:`session_steps`.
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``n_poses``, ``predicted_tip_mm``, ``achieved_tip_mm``, ``predicted_after_mm``, ``reached``,
+        ``instruction``.
+    """
+    cols = ["n_poses", "predicted_tip_mm", "achieved_tip_mm", "predicted_after_mm", "reached", "instruction"]
+    steps = list(steps)
+    if not steps or any(not isinstance(r, dict) or not set(cols) <= set(r) for r in steps):
+        raise InputError("steps must be a non-empty list of session_steps(...) records")
+    return pd.DataFrame([{c: r[c] for c in cols} for r in steps])
 
 
 def _resolve(sess: _Session, noise: PoseNoise, X_hat, Y_hat):

@@ -278,8 +278,8 @@ def test_a_truncated_itk_file_is_refused(tmp_path):
 
 def test_wrong_version_and_missing_keys(tmp_path):
     path = tmp_path / "c.json"
-    path.write_text(json.dumps({"format": "endolab-calibration", "version": 2, "camera": None}))
-    with pytest.raises(DataError, match="version 2.*upgrade endolab"):
+    path.write_text(json.dumps({"format": "endolab-calibration", "version": 3, "camera": None}))
+    with pytest.raises(DataError, match="version 3.*upgrade endolab"):
         read_calibration(path)
     path.write_text(json.dumps({"format": "endolab-calibration", "version": 1, "camera": None}))
     with pytest.raises(DataError, match=r"c.json lacks.*provenance"):
@@ -382,3 +382,85 @@ def test_a_stereo_pair_round_trips_and_opencv_reads_the_stereo_sample_keys(tmp_p
     np.testing.assert_allclose(got["T"].ravel(), T[:3, 3], atol=1e-15)
     with pytest.raises(InputError, match="K_right was given without K"):
         CalibrationRecord(K_right=K2)
+
+
+# ---- camera models other than radtan -------------------------------------------------------------
+
+_MODEL_DIST = {
+    "division1": [-0.31],
+    "division2": [-0.36, 0.03],
+    "kannala_brandt": [0.02, -0.01, 0.003, -0.0005],
+}
+
+
+@pytest.mark.parametrize("model", sorted(_MODEL_DIST))
+def test_endolab_json_keeps_the_camera_model(tmp_path, model):
+    rec = _record(camera_model=model, dist=_MODEL_DIST[model])
+    path = tmp_path / "cam.json"
+    write_calibration(rec, path)
+    doc = json.loads(path.read_text())
+    assert doc["version"] == 2 and doc["camera"]["model"] == model
+    back = read_calibration(path)
+    assert back.camera_model == model
+    np.testing.assert_array_equal(back.dist, rec.dist)
+    np.testing.assert_array_equal(back.K, rec.K)
+    cam = back.camera()
+    assert cam.model == model and cam.image_size == (640, 480)
+
+
+def test_a_version_1_file_without_a_model_is_radtan(tmp_path):
+    path = tmp_path / "old.json"
+    write_calibration(_record(), path)
+    doc = json.loads(path.read_text())
+    assert doc["version"] == 1 and doc["camera"]["model"] == "radtan"
+    del doc["camera"]["model"]
+    path.write_text(json.dumps(doc))
+    back = read_calibration(path)
+    assert back.camera_model == "radtan" and back.camera().model == "radtan"
+    np.testing.assert_array_equal(back.dist, DIST)
+
+
+def test_a_camera_model_with_the_wrong_coefficients_is_refused(tmp_path):
+    with pytest.raises(InputError, match="division2 camera must hold 2 finite numbers; got 5"):
+        _record(camera_model="division2")
+    with pytest.raises(InputError, match="camera_model must be one of"):
+        _record(camera_model="fisheye", dist=_MODEL_DIST["kannala_brandt"])
+    with pytest.raises(InputError, match="stereo calibration must be radtan"):
+        _record(camera_model="division1", dist=[-0.3], K_right=K, dist_right=DIST)
+    path = tmp_path / "bad.json"
+    write_calibration(_record(camera_model="division1", dist=[-0.3]), path)
+    doc = json.loads(path.read_text())
+    doc["camera"]["dist"] = [0.1, 0.2, 0.0, 0.0]
+    path.write_text(json.dumps(doc))
+    with pytest.raises(DataError, match=r"bad\.json.*division1 camera must hold 1"):
+        read_calibration(path)
+
+
+@pytest.mark.parametrize(
+    "name, fmt, what",
+    [
+        ("cam.yml", None, "OpenCV FileStorage"),
+        ("cam.xml", "opencv", "OpenCV FileStorage"),
+        ("sks", None, "SciKit-Surgery"),
+        ("T_scope_cam.tfm", None, "ITK"),
+        ("plus.xml", "plus", "PLUS"),
+    ],
+)
+@pytest.mark.parametrize("model", sorted(_MODEL_DIST))
+def test_other_formats_refuse_a_camera_that_is_not_radtan(tmp_path, name, fmt, what, model):
+    rec = _record(camera_model=model, dist=_MODEL_DIST[model], transforms={"T_scope_cam": T_KNOWN})
+    path = tmp_path / name
+    with pytest.raises(InputError) as err:
+        write_calibration(rec, path, fmt)
+    msg = str(err.value)
+    assert "\n" not in msg and f"({model})" in msg and what in msg and "write .json" in msg
+    assert not path.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_convert_refuses_a_division_camera_to_opencv(tmp_path, capsys):
+    src, dst = tmp_path / "div.json", tmp_path / "div.yml"
+    write_calibration(_record(camera_model="division1", dist=[-0.3]), src)
+    assert main(["convert", str(src), str(dst)]) == 3
+    err = capsys.readouterr().err
+    assert "division-model camera (division1)" in err and "OpenCV FileStorage cannot store" in err
+    assert not dst.exists()

@@ -38,7 +38,7 @@ from ...errors import DataError, InputError
 from ..provenance import write_text
 from . import endolab_json, itk, opencv_fs, plus, sksurgery
 from ._common import read_text
-from .record import CalibrationRecord, from_results, split_name
+from .record import CalibrationRecord, describe_camera_model, from_results, split_name
 
 __all__ = [
     "CalibrationRecord",
@@ -206,6 +206,25 @@ def read_calibration(path, fmt: str | None = None, *, transform: str | None = No
         raise DataError(f"{path}: {exc}") from None
 
 
+_FORMAT_NAMES = {
+    "opencv": "OpenCV FileStorage",
+    "sksurgery": "a SciKit-Surgery folder",
+    "itk": "an ITK transform file",
+    "plus": "a PLUS configuration",
+}
+
+
+def _check_camera_model(record: CalibrationRecord, path: Path, fmt: str) -> None:
+    """Refuse a camera that is not radtan in a format that would keep it as (or drop it from) radtan."""
+    if fmt == "endolab" or record.K is None or record.camera_model == "radtan":
+        return
+    raise InputError(
+        f"{path}: this calibration holds {describe_camera_model(record.camera_model)}, which "
+        f"{_FORMAT_NAMES[fmt]} cannot store; write .json (endolab's format keeps every camera model), or "
+        "calibrate with --model poly2 for OpenCV's radtan"
+    )
+
+
 def write_calibration(
     record: CalibrationRecord, path, fmt: str | None = None, *, transform: str | None = None
 ) -> list[Path]:
@@ -216,16 +235,22 @@ def write_calibration(
     PLUS files keep no solver residuals except OpenCV's ``avg_reprojection_error`` and endolab's
     ``endolab_provenance`` string); endolab's JSON keeps everything.
 
+    Only endolab's JSON holds a camera model other than radtan (``record.camera_model``); the other
+    formats refuse such a record (before anything is written) rather than store its coefficients as
+    OpenCV's or drop the camera silently.
+
     Raises
     ------
     InputError
-        Unknown or ambiguous format, wrong suffix, nothing the format can hold, or several transforms
-        for a one-transform format without ``transform``.
+        Unknown or ambiguous format, wrong suffix, nothing the format can hold, several transforms
+        for a one-transform format without ``transform``, or a camera that is not radtan for a
+        format other than endolab's.
     """
     if not isinstance(record, CalibrationRecord):
         raise InputError(f"record must be a CalibrationRecord; got {type(record).__name__}")
     path = Path(path)
     fmt = detect_format(path, writing=True) if fmt is None else _check_format(fmt, path, writing=True)
+    _check_camera_model(record, path, fmt)
     if fmt == "endolab":
         return [write_text(path, endolab_json.dumps(record))]
     if fmt == "opencv":

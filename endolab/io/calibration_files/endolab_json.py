@@ -1,13 +1,21 @@
 """endolab's own calibration JSON: everything a :class:`CalibrationRecord` holds, with its provenance.
 
-Layout (version 1)::
+Layout (version 1, or 2 for a camera model other than radtan)::
 
     {"format": "endolab-calibration", "version": 1,
-     "camera": {"K": [[...3x3, px]], "dist": [...OpenCV order], "image_size": [w, h]} | null,
+     "camera": {"model": "radtan", "K": [[...3x3, px]], "dist": [...OpenCV order],
+                "image_size": [w, h]} | null,
      "camera_right": {"K": [[...]], "dist": [...]}   (a stereo pair only: the right camera; "camera"
                                                       is the left, T_right_left among the transforms)
      "transforms": {"T_dst_src": [[...4x4, mm]], ...},
      "provenance": {"endolab": ..., "packages": {...}, "solvers": [...], "bound": ..., "data_sha256": ...}}
+
+``camera.model`` is the camera's distortion model (:data:`.record.CAMERA_MODELS`: ``radtan``,
+``kannala_brandt``, ``division1``, ``division2``) and ``dist`` that model's coefficients. A camera
+without ``model`` is radtan (every file written before the key existed). A radtan camera is written as
+version 1 (readable by every endolab); any other model as version 2, so that an endolab that predates
+the key refuses the file ("upgrade endolab") instead of reading, say, Kannala-Brandt coefficients as
+OpenCV's ``k1, k2, p1, p2``. Both versions are read.
 """
 
 from __future__ import annotations
@@ -25,6 +33,9 @@ __all__ = ["FORMAT_TAG", "VERSION", "dumps", "loads", "is_endolab"]
 FORMAT_TAG = "endolab-calibration"
 _ROW = re.compile(r"\[\s+([-+0-9.eE,\s]+?)\s+\]")  # a list of numbers: one line, e.g. a matrix row
 VERSION = 1
+#: The version of a file whose camera is not radtan; readers take :data:`READABLE`.
+VERSION_MODELS = 2
+READABLE = (VERSION, VERSION_MODELS)
 
 
 def is_endolab(data: object) -> bool:
@@ -37,11 +48,13 @@ def dumps(record: CalibrationRecord) -> str:
     camera = None
     if record.K is not None:
         camera = {
+            "model": record.camera_model,
             "K": record.K,
             "dist": [] if record.dist is None else record.dist,
             "image_size": None if record.image_size is None else list(record.image_size),
         }
-    doc = {"format": FORMAT_TAG, "version": VERSION, "camera": camera}
+    version = VERSION if record.camera_model == "radtan" else VERSION_MODELS
+    doc = {"format": FORMAT_TAG, "version": version, "camera": camera}
     if record.K_right is not None:
         doc["camera_right"] = {
             "K": record.K_right,
@@ -62,10 +75,11 @@ def loads(text: str, path: Path) -> CalibrationRecord:
         ) from None
     if not is_endolab(doc):
         raise DataError(f'{path} is not an endolab calibration (no "format": "{FORMAT_TAG}"); check --from')
-    if doc.get("version") != VERSION:
+    if doc.get("version") not in READABLE:
         raise DataError(
-            f"{path} is endolab calibration version {doc.get('version')!r}; this endolab reads version "
-            f"{VERSION}: convert it with the endolab that wrote it, or upgrade endolab"
+            f"{path} is endolab calibration version {doc.get('version')!r}; this endolab reads versions "
+            f"{' and '.join(map(str, READABLE))}: convert it with the endolab that wrote it, or upgrade "
+            "endolab"
         )
     missing = sorted({"camera", "transforms", "provenance"} - doc.keys())
     if missing:
@@ -74,6 +88,7 @@ def loads(text: str, path: Path) -> CalibrationRecord:
     right = doc.get("camera_right") or {}
     try:
         return CalibrationRecord(
+            camera_model=camera.get("model", "radtan"),
             K=camera.get("K"),
             dist=camera.get("dist"),
             K_right=right.get("K"),

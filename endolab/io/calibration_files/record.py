@@ -1,7 +1,8 @@
 """The format-neutral content of a calibration file: :class:`CalibrationRecord`.
 
 A record holds what the formats of the field hold, in endolab's conventions: an optional camera
-(pinhole matrix ``K`` in px, distortion coefficients in OpenCV's order, image size), for a stereo pair
+(pinhole matrix ``K`` in px, its distortion model ``camera_model`` -- OpenCV's ``radtan`` unless said
+otherwise -- and that model's coefficients, image size), for a stereo pair
 the right camera's ``K_right`` and ``dist_right`` beside the left camera's (which is the camera, with
 ``T_right_left`` among the transforms), named transforms
 ``T_dst_src`` (4x4, mm; each maps points in frame ``src`` to frame ``dst``), and a provenance dict
@@ -22,9 +23,36 @@ import numpy as np
 
 from ...errors import InputError
 
-__all__ = ["CalibrationRecord", "split_name", "transform_name", "from_results"]
+__all__ = [
+    "CAMERA_MODELS",
+    "CalibrationRecord",
+    "describe_camera_model",
+    "split_name",
+    "transform_name",
+    "from_results",
+]
 
 _NAME = re.compile(r"^T_([A-Za-z0-9]+)_([A-Za-z0-9]+)$")
+
+#: Camera models a record can hold (:data:`endolab.camera.MODELS`) and their coefficient counts; the
+#: radtan counts are OpenCV's (12 and 14 are kept in files, though endolab's CameraModel refuses them).
+CAMERA_MODELS = {
+    "radtan": (0, 4, 5, 8, 12, 14),
+    "kannala_brandt": (4,),
+    "division1": (1,),
+    "division2": (2,),
+}
+_MODEL_WORDS = {
+    "radtan": "radial-tangential (OpenCV)",
+    "kannala_brandt": "Kannala-Brandt (fisheye)",
+    "division1": "division-model",
+    "division2": "division-model",
+}
+
+
+def describe_camera_model(model: str) -> str:
+    """``"a division-model camera (division1)"`` and the like, for messages."""
+    return f"a {_MODEL_WORDS.get(model, model)} camera ({model})"
 
 
 def split_name(name: str) -> tuple[str, str]:
@@ -71,8 +99,10 @@ def _check_T(T, name: str) -> np.ndarray:
     return A
 
 
-def _check_camera(K, dist, k_name: str, d_name: str) -> tuple[np.ndarray | None, np.ndarray | None]:
-    """``K`` (3, 3) and ``dist`` (N,) checked, as read-only float64 copies (None where not given)."""
+def _check_camera(
+    K, dist, k_name: str, d_name: str, model: str = "radtan"
+) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """``K`` (3, 3) and ``dist`` (N,) of ``model`` checked, as read-only float64 copies (or None)."""
     if K is not None:
         K = np.array(K, dtype=np.float64)
         if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
@@ -82,8 +112,14 @@ def _check_camera(K, dist, k_name: str, d_name: str) -> tuple[np.ndarray | None,
         if K is None:
             raise InputError(f"{d_name} was given without {k_name}; a distortion needs its camera matrix")
         dist = np.array(dist, dtype=np.float64).ravel()
-        if dist.size not in (0, 4, 5, 8, 12, 14) or not np.all(np.isfinite(dist)):
-            raise InputError(f"{d_name} must hold 0, 4, 5, 8, 12 or 14 finite numbers; got {dist.size}")
+        sizes = CAMERA_MODELS[model]
+        if dist.size not in sizes or not np.all(np.isfinite(dist)):
+            allowed = (
+                ", ".join(str(n) for n in sizes[:-1]) + (" or " if len(sizes) > 1 else "") + str(sizes[-1])
+            )
+            raise InputError(
+                f"{d_name} of a {model} camera must hold {allowed} finite numbers; got {dist.size}"
+            )
         dist.setflags(write=False)
     return K, dist
 
@@ -97,8 +133,10 @@ class CalibrationRecord:
     K : array_like, shape (3, 3), or None
         Camera matrix ``[[fx, s, cx], [0, fy, cy], [0, 0, 1]]`` (px), OpenCV's convention.
     dist : array_like, shape (N,), or None
-        Distortion coefficients in OpenCV's order ``(k1, k2, p1, p2[, k3[, k4, k5, k6]])``; a (1, N)
-        array is flattened. Requires ``K``.
+        Distortion coefficients of ``camera_model``: for ``radtan`` OpenCV's order ``(k1, k2, p1,
+        p2[, k3[, k4, k5, k6]])``; for the others :mod:`endolab.camera`'s (``kannala_brandt`` ``(k1,
+        k2, k3, k4)`` as ``cv2.fisheye``, ``division1`` ``(kappa,)``, ``division2`` ``(k1, k2)``). A
+        (1, N) array is flattened. Requires ``K``.
     image_size : tuple of int, or None
         ``(width, height)`` in px.
     transforms : mapping of str to array_like (4, 4)
@@ -110,6 +148,10 @@ class CalibrationRecord:
     provenance : mapping
         JSON-safe metadata; :func:`from_results` fills ``endolab``, ``packages``, ``created_utc``,
         ``solvers`` (each with its method and residual RMS), ``bound`` and ``data_sha256``.
+    camera_model : str
+        The camera's distortion model, one of :data:`CAMERA_MODELS` (:data:`endolab.camera.MODELS`);
+        ``"radtan"`` by default. Only endolab's JSON holds a model other than radtan; a stereo pair
+        must be radtan.
     """
 
     K: np.ndarray | None = None
@@ -119,10 +161,18 @@ class CalibrationRecord:
     provenance: Mapping = field(default_factory=dict)
     K_right: np.ndarray | None = None
     dist_right: np.ndarray | None = None
+    camera_model: str = "radtan"
 
     def __post_init__(self) -> None:
         size = None
-        K, dist = _check_camera(self.K, self.dist, "K", "dist")
+        if not isinstance(self.camera_model, str) or self.camera_model not in CAMERA_MODELS:
+            raise InputError(
+                f"camera_model must be one of {', '.join(CAMERA_MODELS)}; got {self.camera_model!r}"
+            )
+        if self.camera_model != "radtan" and self.K_right is not None:
+            what = describe_camera_model(self.camera_model)
+            raise InputError(f"a stereo calibration must be radtan; this one holds {what}")
+        K, dist = _check_camera(self.K, self.dist, "K", "dist", self.camera_model)
         K_right, dist_right = _check_camera(self.K_right, self.dist_right, "K_right", "dist_right")
         if K_right is not None and K is None:
             raise InputError("K_right was given without K; a stereo pair's left camera is the record's K")
@@ -152,12 +202,13 @@ class CalibrationRecord:
         object.__setattr__(self, "provenance", MappingProxyType(dict(self.provenance)))
 
     def camera(self):
-        """The camera as an :class:`endolab.camera.CameraModel` (radtan); needs ``K`` and the image size."""
+        """The camera as an :class:`endolab.camera.CameraModel` of ``camera_model`` (needs K, image size)."""
         from ...camera import CameraModel
 
         if self.K is None or self.image_size is None:
             raise InputError("this calibration has no camera matrix and image size, so no CameraModel")
-        return CameraModel(self.K, np.zeros(0) if self.dist is None else self.dist, self.image_size)
+        d = np.zeros(0) if self.dist is None else self.dist
+        return CameraModel(self.K, d, self.image_size, self.camera_model)
 
     def camera_right(self):
         """A stereo pair's right camera as a :class:`endolab.camera.CameraModel` (radtan)."""
@@ -196,13 +247,26 @@ def _result_parts(result) -> tuple[dict, dict, dict]:
     from ...solvers.handeye import HandEyeResult
     from ...solvers.invariant_point import InvariantPointResult
     from ...solvers.pivot import PivotResult
+    from ...solvers.sic import SingleImageCalibration
 
     kind = type(result).__name__
+    if isinstance(result, SingleImageCalibration):
+        cam = result.camera
+        camera = {"K": cam.K, "dist": cam.dist, "image_size": cam.image_size, "camera_model": cam.model}
+        entry = {
+            "result": kind,
+            "model": result.model,
+            "rms_px": result.rms_px,
+            "n_points": int(result.inliers.size),
+            "n_inliers": int(result.inliers.sum()),
+            "accepted": bool(result.accepted),
+        }
+        return camera, {"T_cam_grid": result.T_cam_grid}, entry
     if isinstance(result, CameraCalibration):
         cam = result.camera
         if cam.model != "radtan" or cam.rotation is not None:
             raise InputError(f"only radtan cameras without image rotation can be saved; got {cam.model}")
-        camera = {"K": cam.K, "dist": cam.dist, "image_size": cam.image_size}
+        camera = {"K": cam.K, "dist": cam.dist, "image_size": cam.image_size, "camera_model": "radtan"}
         return camera, {}, {"result": kind, "rms_px": result.rms_px, "n_points": result.n_points}
     if isinstance(result, StereoCalibration):
         cl, cr = result.camera_left, result.camera_right
@@ -215,6 +279,7 @@ def _result_parts(result) -> tuple[dict, dict, dict]:
             "image_size": cl.image_size,
             "K_right": cr.K,
             "dist_right": cr.dist,
+            "camera_model": "radtan",
         }
         entry = {
             "result": kind,
@@ -257,7 +322,7 @@ def _result_parts(result) -> tuple[dict, dict, dict]:
         return {}, T, entry
     raise InputError(
         f"cannot make a calibration record from a {kind}; pass a CameraCalibration, StereoCalibration, "
-        "HandEyeResult, PivotResult or InvariantPointResult"
+        "SingleImageCalibration, HandEyeResult, PivotResult or InvariantPointResult"
     )
 
 
@@ -268,8 +333,10 @@ def from_results(
 
     Parameters
     ----------
-    *results : CameraCalibration, StereoCalibration, HandEyeResult, PivotResult or InvariantPointResult
-        A camera calibration gives ``K``, ``dist``, ``image_size``; a stereo calibration the left
+    *results : CameraCalibration, StereoCalibration, SingleImageCalibration, HandEyeResult, ...
+        A camera calibration gives ``K``, ``dist``, ``image_size``; a single-image calibration those
+        with its ``camera_model`` (division, Kannala-Brandt or radtan) and ``T_cam_grid`` (the
+        pattern's pose in the image); a stereo calibration the left
         camera as those, the right as ``K_right``, ``dist_right``, and ``T_right_left``; a hand-eye
         result ``T_scope_cam`` and ``T_tracker_grid``; a pivot ``T_tool_tip`` and ``T_tracker_pivot``
         (translations: the tip in the tool frame and the pivot in the tracker frame, as PLUS stores

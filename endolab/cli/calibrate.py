@@ -4,7 +4,8 @@ Procedures: ``camera`` (Zhang, from a folder of chessboard or ChArUco images), `
 cameras and ``T_right_left`` from pairs of images), ``pivot`` (a tracked tool's tip, from a recorded
 session or a pose file), ``hand-eye`` (AX = XB from scope poses and camera pose files, or a folder of
 images posed by PnP with a camera calibration) and ``invariant-point`` (paper 002's hand-eye from a
-fixed dot triangulated in the camera). The computation is :mod:`endolab.acquire.calibrate` and its
+fixed dot triangulated in the camera) and ``single-image`` (paper 000's single-image calibration from
+one image of a tilted pattern). The computation is :mod:`endolab.acquire.calibrate` and its
 ``calibrate_*`` siblings; the file is written through :mod:`endolab.io.calibration_files` (the format
 from ``--out``'s suffix or ``--format``), atomically, and only after the calibration succeeded; the
 outputs are checked before any work, so a bad ``--out`` fails at once. The report
@@ -75,6 +76,19 @@ order; NaN or empty cells mark a frame without the dot. Writes T_scope_cam (came
 T_tracker_point (the dot in the tracker frame, as a translation). The Cramer-Rao bound uses the point
 noise of --sigma-point-mm (default: estimated from the residuals). For Slicer: endolab convert he.json
 T_scope_cam.tfm --transform T_scope_cam (an ITK file holds one transform).
+"""
+
+
+_SIC_EXAMPLES = """examples:
+  endolab calibrate single-image --image plate.png --charuco 40x40 --square-mm 3.2 --marker-mm 2.4 \\
+      --dictionary DICT_4X4_1000 --out scope.json --report scope.html
+  endolab calibrate single-image --image board.png --chessboard 9x6 --square-mm 25 --model div1 --out c.json
+Paper 000's single-image calibration: one image of a tilted plane pattern (20-50 deg from fronto-parallel,
+filling the image) gives a square-pixel camera, its radial distortion and the pattern's pose. div1 (the
+one-parameter division model) is always fitted; each other --model named (div2, kb: Kannala-Brandt,
+poly2: OpenCV's k1, k2) is kept when it lowers BIC by more than 10. The file holds the camera in its own
+model and T_cam_grid. Only endolab's .json holds a division or Kannala-Brandt camera; --model poly2 alone
+(with div1, which is always fitted) is the way to an OpenCV (.yml) file, when poly2 wins.
 """
 
 
@@ -239,6 +253,41 @@ def _invariant_point(args) -> int:
     return 0
 
 
+def _single_image(args) -> int:
+    from ..acquire.calibrate_sic import calibrate_single_image_file
+
+    pattern = _pattern(args)
+    _check_outputs(args)
+    run = calibrate_single_image_file(args.image, pattern, models=args.model)
+    _write(args, run)
+    return 0
+
+
+def _add_single_image(sub) -> None:
+    from ..acquire.calibrate_sic import SIC_MODELS
+
+    si = sub.add_parser(
+        "single-image",
+        help="paper 000's single-image calibration (camera, distortion, pose) from one pattern image",
+        description="Calibrate a camera from one image of a tilted chessboard or ChArUco board: square "
+        "pixels, principal point = distortion centre, a radial division, Kannala-Brandt or OpenCV model "
+        "(single-image calibration, Fitzgibbon 2001 and Zhang 2000; paper 000's fCalib step).",
+        epilog=_SIC_EXAMPLES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    si.add_argument("--image", required=True, metavar="FILE", help="the image of the pattern")
+    _pattern_options(si, required=True)
+    si.add_argument(
+        "--model",
+        nargs="+",
+        choices=tuple(SIC_MODELS),
+        default=list(SIC_MODELS),
+        help="radial models to fit (all); div1 is always fitted, the best by BIC is kept",
+    )
+    _outputs(si)
+    si.set_defaults(func=_single_image)
+
+
 def _add_invariant_point(sub) -> None:
     from ..solvers.invariant_point import LOSSES
 
@@ -390,7 +439,7 @@ def _add_pivot(sub) -> None:
 
 
 def add_calibrate_commands(sub) -> None:
-    """Add ``calibrate camera|pivot|hand-eye|stereo|invariant-point`` to the sub-command parsers ``sub``."""
+    """Add ``calibrate camera|pivot|hand-eye|stereo|invariant-point|single-image`` to the parsers ``sub``."""
     cal = sub.add_parser(
         "calibrate",
         help="calibrate a camera or a tracked tool; write a calibration file and a report",
@@ -398,7 +447,7 @@ def add_calibrate_commands(sub) -> None:
         "the suffix) and, with --report, a PNG/HTML report: residuals per view, coverage, the Cramer-Rao "
         "bound of the achieved design, outliers.",
         epilog="Procedures: camera, pivot, hand-eye (from pose files or images), stereo, invariant-point "
-        "(paper 002's hand-eye from a fixed dot). Run 'endolab "
+        "(paper 002's hand-eye from a fixed dot), single-image (paper 000's SIC). Run 'endolab "
         "calibrate PROCEDURE --help' for its options and examples.",
     )
     cal.set_defaults(func=lambda _args: (cal.print_help(sys.stderr), 2)[1])
@@ -408,3 +457,4 @@ def add_calibrate_commands(sub) -> None:
     _add_hand_eye(procs)
     _add_stereo(procs)
     _add_invariant_point(procs)
+    _add_single_image(procs)

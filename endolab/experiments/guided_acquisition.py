@@ -265,10 +265,11 @@ def session_steps(
     return _steps(strategy, int(seed), float(tolerance_mm), int(max_poses), int(resolve_every))
 
 
-def _steps(strategy: str, seed: int, tolerance_mm: float, max_poses: int, resolve_every: int):
+def _steps(strategy: str, seed: int, tolerance_mm: float, max_poses: int, resolve_every: int, sess=None):
+    """The session loop; ``sess`` measures the poses (default: the simulated :class:`_Session`)."""
     X, _ = _truth()
     noise = noise_model()
-    sess = _Session(seed)
+    sess = _Session(seed) if sess is None else sess
     init_rng = np.random.default_rng([seed, 3])  # the same first poses for both users
     while len(sess.A_meas) < N_INITIAL:
         _random_user(sess, init_rng)

@@ -26,7 +26,6 @@ the too-slow health check and without a database. ``make test`` runs a few dozen
 """
 
 import json
-import os
 import shutil
 import tempfile
 from pathlib import Path
@@ -34,7 +33,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from endolab.errors import DataError, InputError
@@ -44,21 +43,9 @@ from endolab.io.session_check import check_pose_record
 from endolab.io.tracking import TrackerFrame
 from endolab.studies import Study, StudyStore, run_study, study_status
 from endolab.studies.examples import random_trial
+from tests.helpers.fuzz import fuzz
 
 pytestmark = pytest.mark.fuzz
-
-_EXAMPLES = int(os.environ.get("ENDOLAB_FUZZ_EXAMPLES", "0") or 0)
-
-
-def fuzz(n: int):
-    """Settings of a target: ``n`` cases in ``make test``, ``ENDOLAB_FUZZ_EXAMPLES`` if that is set."""
-    return settings(
-        max_examples=_EXAMPLES or n,
-        derandomize=True,
-        deadline=None,
-        database=None,
-        suppress_health_check=[HealthCheck.too_slow],
-    )
 
 
 # ---- a small session, recorded once -----------------------------------------------------------------------

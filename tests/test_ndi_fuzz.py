@@ -21,7 +21,7 @@ import struct
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from endolab.errors import DeviceError
@@ -39,21 +39,9 @@ from endolab.io.ndi.protocol import (
 )
 from endolab.sim.ndi_device import build_device
 from endolab.sim.ndi_device.codec import EmuRecord, ascii_reply, crc16_ref, render_bx, render_tx
+from tests.helpers.fuzz import fuzz
 
 pytestmark = pytest.mark.fuzz
-
-_EXAMPLES = int(os.environ.get("ENDOLAB_FUZZ_EXAMPLES", "0") or 0)
-
-
-def fuzz(n: int):
-    """Settings of a target: ``n`` cases in ``make test``, ``ENDOLAB_FUZZ_EXAMPLES`` if that is set."""
-    return settings(
-        max_examples=_EXAMPLES or n,
-        derandomize=True,
-        deadline=None,
-        database=None,
-        suppress_health_check=[HealthCheck.too_slow],
-    )
 
 
 # ---- strategies ----------------------------------------------------------------------------------------

@@ -43,6 +43,9 @@ __all__ = [
     "load_tool_poses",
     "calibrate_pivot_poses",
     "calibrate_hand_eye_poses",
+    "cone_deg",
+    "timed_rows",
+    "flag_outliers",
 ]
 
 #: A view whose residual exceeds this many times the median is flagged as an outlier.
@@ -442,7 +445,15 @@ def calibrate_pivot_poses(
     return CalibrationRun(record, result, report, bound)
 
 
-def _cone_deg(d: np.ndarray) -> np.ndarray:
+def timed_rows(labels, t_s, residuals, outliers) -> tuple:
+    """The report table's rows of a pose procedure: label, time (s), residual (mm), outlier flag."""
+    return tuple(
+        (lab, f"{t:.3f}", f"{r:.3f}", "outlier" if o else "")
+        for lab, t, r, o in zip(labels, t_s, residuals, outliers, strict=True)
+    )
+
+
+def cone_deg(d: np.ndarray) -> np.ndarray:
     """Directions ``d`` (N, 3) as two angles (deg) about their mean direction: the cone they sweep."""
     d = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
     mean = d.mean(axis=0)
@@ -454,7 +465,7 @@ def _cone_deg(d: np.ndarray) -> np.ndarray:
 
 
 def _pivot_report(result, poses, T, idx, res, out, bound) -> CalibrationReport:
-    cone = _cone_deg(T[:, :3, 3] - result.p_tracker_pivot)
+    cone = cone_deg(T[:, :3, 3] - result.p_tracker_pivot)
     p, q = result.p_tool_tip, result.p_tracker_pivot
     spread = result.rotation_spread_deg
     t_s = np.asarray(poses.t_s, float)[idx]
@@ -476,10 +487,7 @@ def _pivot_report(result, poses, T, idx, res, out, bound) -> CalibrationReport:
         (f"outliers (> {OUTLIER_FACTOR:g} x median residual)", f"{int(out.sum())} of {len(T)} poses"),
     )
     labels = tuple(str(int(i)) for i in idx)
-    rows = tuple(
-        (lab, f"{t:.3f}", f"{r:.3f}", "outlier" if o else "")
-        for lab, t, r, o in zip(labels, t_s, res, out, strict=True)
-    )
+    rows = timed_rows(labels, t_s, res, out)
     return CalibrationReport(
         title=f"Pivot calibration of {poses.tool}: {len(T)} poses, RMS {result.rms_mm:.3f} mm",
         summary=summary,
@@ -611,7 +619,7 @@ def calibrate_hand_eye_poses(
         residual_label="consistency residual (mm)",
         outliers=out,
         coverage_kind="direction",
-        coverage_points=tuple(_cone_deg(axes)),
+        coverage_points=tuple(cone_deg(axes)),
         coverage_label="viewing direction about the mean (deg)",
         columns=("view", "residual (mm)", "residual (deg)", "flag"),
         rows=rows,

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError
-from .calibrate import OUTLIER_FACTOR, CalibrationReport, CalibrationRun, _cone_deg, flag_outliers
+from .calibrate import OUTLIER_FACTOR, CalibrationReport, CalibrationRun, cone_deg, flag_outliers, timed_rows
 
 __all__ = ["calibrate_invariant_point"]
 
@@ -157,10 +157,7 @@ def _report(result, scope, T, idx, res, out, bound) -> CalibrationReport:
     )
     labels = tuple(str(int(i)) for i in idx)
     t_s = np.asarray(scope.t_s, float)[idx]
-    rows = tuple(
-        (lab, f"{t:.3f}", f"{r:.3f}", "outlier" if o else "")
-        for lab, t, r, o in zip(labels, t_s, res, out, strict=True)
-    )
+    rows = timed_rows(labels, t_s, res, out)
     return CalibrationReport(
         title=f"Invariant-point calibration: {len(T)} frames, RMS {result.rms_mm:.3f} mm",
         summary=summary,
@@ -169,7 +166,7 @@ def _report(result, scope, T, idx, res, out, bound) -> CalibrationReport:
         residual_label="residual of Eq. 3 (mm)",
         outliers=out,
         coverage_kind="direction",
-        coverage_points=tuple(_cone_deg(cam_centres - q)),
+        coverage_points=tuple(cone_deg(cam_centres - q)),
         coverage_label="camera direction from the dot, about the mean (deg)",
         columns=("frame", "time (s)", "residual (mm)", "flag"),
         rows=rows,

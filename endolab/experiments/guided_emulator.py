@@ -1,4 +1,4 @@
-"""The guided hand-eye session through the NDI emulator and a rendered video (issue 18, item 2).
+"""The guided hand-eye session through the NDI emulator and a rendered video.
 
 The session of :mod:`endolab.experiments.guided_acquisition` (same scene, estimator, noise model,
 guidance, stopping rule and users), with the measurements taken the way a lab takes them:

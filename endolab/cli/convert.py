@@ -16,11 +16,12 @@ __all__ = ["add_convert_command"]
 
 
 def _convert(args) -> int:
-    from ..io.calibration_files import read_calibration, write_calibration
+    from ..io.calibration_files import not_kept, read_calibration, write_calibration
 
     record = read_calibration(args.input, args.from_format, transform=args.transform)
     one = args.transform if args.transform in record.transforms else None
     written = write_calibration(record, args.output, args.to_format, transform=one)
+    sys.stderr.write("".join(f"note: {line}\n" for line in not_kept(record, args.output, args.to_format)))
     sys.stdout.write("".join(f"wrote {p}\n" for p in written))
     return 0
 

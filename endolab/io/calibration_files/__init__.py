@@ -26,6 +26,7 @@ Public API
 CalibrationRecord, from_results(*results, data_sha256=None, bound=None, extra=None)
 read_calibration(path, fmt=None, *, transform=None) -> CalibrationRecord
 write_calibration(record, path, fmt=None, *, transform=None) -> list[Path]
+not_kept(record, path, fmt=None) -> list[str]   (what a format leaves out of the record, in words)
 detect_format(path, *, writing=False) -> str;  FORMATS
 """
 
@@ -47,6 +48,7 @@ __all__ = [
     "detect_format",
     "read_calibration",
     "write_calibration",
+    "not_kept",
 ]
 
 #: The formats, by the name ``--from`` / ``--to`` take.
@@ -223,6 +225,29 @@ def _check_camera_model(record: CalibrationRecord, path: Path, fmt: str) -> None
         f"{_FORMAT_NAMES[fmt]} cannot store; write .json (endolab's format keeps every camera model), or "
         "calibrate with --model poly2 for OpenCV's radtan"
     )
+
+
+def not_kept(record: CalibrationRecord, path, fmt: str | None = None) -> list[str]:
+    """What writing ``record`` to ``path`` in ``fmt`` leaves out, as sentences for the user (empty when
+    the format keeps it all); the writer itself leaves it out without a word (library code never prints).
+
+    Only endolab's JSON holds named points (:attr:`CalibrationRecord.points`); the others hold no
+    place for them.
+
+    Raises
+    ------
+    InputError
+        An unknown or ambiguous format (as :func:`write_calibration`).
+    """
+    path = Path(path)
+    fmt = detect_format(path, writing=True) if fmt is None else _check_format(fmt, path, writing=True)
+    if fmt == "endolab" or not record.points:
+        return []
+    names = ", ".join(sorted(record.points))
+    return [
+        f"{path} ({fmt}) leaves out the named points {names}: only endolab's .json holds them (keep the "
+        ".json beside it)"
+    ]
 
 
 def write_calibration(

@@ -8,6 +8,7 @@ Layout (version 1, or 2 for a camera model other than radtan)::
      "camera_right": {"K": [[...]], "dist": [...]}   (a stereo pair only: the right camera; "camera"
                                                       is the left, T_right_left among the transforms)
      "transforms": {"T_dst_src": [[...4x4, mm]], ...},
+     "points": {"p_ems1_rotcentre_mm": [x, y, z], ...}   (only when the record has named points)
      "provenance": {"endolab": ..., "packages": {...}, "solvers": [...], "bound": ..., "data_sha256": ...}}
 
 ``camera.model`` is the camera's distortion model (:data:`.record.CAMERA_MODELS`: ``radtan``,
@@ -16,6 +17,11 @@ without ``model`` is radtan (every file written before the key existed). A radta
 version 1 (readable by every endolab); any other model as version 2, so that an endolab that predates
 the key refuses the file ("upgrade endolab") instead of reading, say, Kannala-Brandt coefficients as
 OpenCV's ``k1, k2, p1, p2``. Both versions are read.
+
+``points`` holds the record's named points and vectors (:attr:`.record.CalibrationRecord.points`;
+each name ends in its unit: ``_mm``, ``_px``, ``_rad``, ``_unit``). The key is written only when there
+are points, and does not change the version: it adds to a file without changing the meaning of its
+other keys (an endolab that predates it reads the camera and transforms and leaves the points out).
 """
 
 from __future__ import annotations
@@ -60,7 +66,10 @@ def dumps(record: CalibrationRecord) -> str:
             "K": record.K_right,
             "dist": [] if record.dist_right is None else record.dist_right,
         }
-    doc |= {"transforms": dict(record.transforms), "provenance": dict(record.provenance)}
+    doc["transforms"] = dict(record.transforms)
+    if record.points:
+        doc["points"] = dict(record.points)
+    doc["provenance"] = dict(record.provenance)
     text = json.dumps(jsonable(doc, "calibration"), indent=2, allow_nan=False)
     return _ROW.sub(lambda m: "[" + " ".join(m.group(1).split()) + "]", text) + "\n"
 
@@ -95,6 +104,7 @@ def loads(text: str, path: Path) -> CalibrationRecord:
             dist_right=right.get("dist"),
             image_size=None if camera.get("image_size") is None else tuple(camera["image_size"]),
             transforms=doc["transforms"],
+            points=doc.get("points") or {},
             provenance=doc["provenance"],
         )
     except (InputError, AttributeError, TypeError) as exc:

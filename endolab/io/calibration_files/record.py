@@ -5,10 +5,12 @@ A record holds what the formats of the field hold, in endolab's conventions: an 
 otherwise -- and that model's coefficients, image size), for a stereo pair
 the right camera's ``K_right`` and ``dist_right`` beside the left camera's (which is the camera, with
 ``T_right_left`` among the transforms), named transforms
-``T_dst_src`` (4x4, mm; each maps points in frame ``src`` to frame ``dst``), and a provenance dict
-(endolab and package versions, the solvers and their residuals, a bound, the data's checksum). Every
-format reader returns one and every writer takes one; endolab's own JSON keeps all of it, the others
-keep what they can hold.
+``T_dst_src`` (4x4, mm; each maps points in frame ``src`` to frame ``dst``), named points and vectors
+(``points``: e.g. an oblique scope's rotation centre in mm, its axis, the image's rotation centre in px;
+the unit is the name's suffix), and a provenance dict (endolab and package versions, the solvers and
+their residuals, a bound, the data's checksum). Every format reader returns one and every writer takes
+one; endolab's own JSON keeps all of it, the others keep what they can hold (:func:`not_kept` lists
+what a format leaves out).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from ...errors import InputError
 
 __all__ = [
     "CAMERA_MODELS",
+    "POINT_UNITS",
     "CalibrationRecord",
     "describe_camera_model",
     "split_name",
@@ -33,6 +36,15 @@ __all__ = [
 ]
 
 _NAME = re.compile(r"^T_([A-Za-z0-9]+)_([A-Za-z0-9]+)$")
+
+#: The unit suffixes a point's name ends in, and what each means.
+POINT_UNITS = {
+    "mm": "millimetres (a position or an offset)",
+    "px": "pixels (a position in the image, OpenCV's pixel-centre convention)",
+    "rad": "radians",
+    "unit": "a dimensionless unit vector (a direction; its norm is 1)",
+}
+_POINT_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9]*(_[A-Za-z0-9]+)*_(" + "|".join(POINT_UNITS) + r")$")
 
 #: Camera models a record can hold (:data:`endolab.camera.MODELS`) and their coefficient counts; the
 #: radtan counts are OpenCV's (12 and 14 are kept in files, though endolab's CameraModel refuses them).
@@ -99,6 +111,26 @@ def _check_T(T, name: str) -> np.ndarray:
     return A
 
 
+def _check_point(value, name: str) -> np.ndarray:
+    """A named point or vector: a finite 1-D float64 array of 1 to 4 values, read-only; a ``_unit``
+    vector must have norm 1."""
+    if not isinstance(name, str) or _POINT_NAME.match(name) is None:
+        raise InputError(
+            f"point name {name!r} must be letters, digits and underscores ending in its unit, one of "
+            f"{', '.join('_' + u for u in POINT_UNITS)} (e.g. p_ems1_rotcentre_mm); rename it"
+        )
+    try:
+        v = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"point {name} is not an array of numbers ({exc})") from None
+    if v.ndim != 1 or not 1 <= v.size <= 4 or not np.all(np.isfinite(v)):
+        raise InputError(f"point {name} must hold 1 to 4 finite numbers in one row; got shape {v.shape}")
+    if name.endswith("_unit") and abs(float(np.linalg.norm(v)) - 1.0) > 1e-6:
+        raise InputError(f"point {name} is a unit vector (_unit) but its norm is {np.linalg.norm(v):.6g}")
+    v.setflags(write=False)
+    return v
+
+
 def _check_camera(
     K, dist, k_name: str, d_name: str, model: str = "radtan"
 ) -> tuple[np.ndarray | None, np.ndarray | None]:
@@ -152,6 +184,12 @@ class CalibrationRecord:
         The camera's distortion model, one of :data:`CAMERA_MODELS` (:data:`endolab.camera.MODELS`);
         ``"radtan"`` by default. Only endolab's JSON holds a model other than radtan; a stereo pair
         must be radtan.
+    points : mapping of str to array_like (1 to 4 values)
+        Named points and vectors, ``{"p_ems1_rotcentre_mm": (x, y, z)}``: the name ends in its unit, one
+        of :data:`POINT_UNITS` (``_mm``, ``_px``, ``_rad``, ``_unit`` for a unit direction), and by
+        endolab's habit starts with its kind and frame (``p_<frame>_...`` a position in ``frame``,
+        ``u_<frame>_...`` a direction). Only endolab's JSON holds them; the other formats leave them
+        out (:func:`not_kept` says so).
     """
 
     K: np.ndarray | None = None
@@ -162,6 +200,7 @@ class CalibrationRecord:
     K_right: np.ndarray | None = None
     dist_right: np.ndarray | None = None
     camera_model: str = "radtan"
+    points: Mapping[str, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         size = None
@@ -191,6 +230,9 @@ class CalibrationRecord:
         for name, T in self.transforms.items():
             split_name(name)
             transforms[name] = _check_T(T, name)
+        if not isinstance(self.points, Mapping):
+            raise InputError(f"points must be a dict of name -> values; got {type(self.points).__name__}")
+        points = {name: _check_point(v, name) for name, v in self.points.items()}
         if not isinstance(self.provenance, Mapping):
             raise InputError(f"provenance must be a dict; got {type(self.provenance).__name__}")
         object.__setattr__(self, "K", K)
@@ -199,6 +241,7 @@ class CalibrationRecord:
         object.__setattr__(self, "dist_right", dist_right)
         object.__setattr__(self, "image_size", size)
         object.__setattr__(self, "transforms", MappingProxyType(transforms))
+        object.__setattr__(self, "points", MappingProxyType(points))
         object.__setattr__(self, "provenance", MappingProxyType(dict(self.provenance)))
 
     def camera(self):
@@ -247,9 +290,12 @@ def _result_parts(result) -> tuple[dict, dict, dict]:
     from ...solvers.handeye import HandEyeResult
     from ...solvers.invariant_point import InvariantPointResult
     from ...solvers.pivot import PivotResult
+    from ...solvers.rotation_centre import CircleFit, ScrewAxis
     from ...solvers.sic import SingleImageCalibration
 
     kind = type(result).__name__
+    if isinstance(result, (CircleFit, ScrewAxis)):  # diagnostics only: a fit knows no frame names
+        return {}, {}, _axis_entry(result)
     if isinstance(result, SingleImageCalibration):
         cam = result.camera
         camera = {"K": cam.K, "dist": cam.dist, "image_size": cam.image_size, "camera_model": cam.model}
@@ -322,12 +368,33 @@ def _result_parts(result) -> tuple[dict, dict, dict]:
         return {}, T, entry
     raise InputError(
         f"cannot make a calibration record from a {kind}; pass a CameraCalibration, StereoCalibration, "
-        "SingleImageCalibration, HandEyeResult, PivotResult or InvariantPointResult"
+        "SingleImageCalibration, HandEyeResult, PivotResult, InvariantPointResult, CircleFit or ScrewAxis"
     )
 
 
+def _axis_entry(result) -> dict:
+    """The provenance entry of a rotation-centre circle fit or a screw-axis fit."""
+    entry = {"result": type(result).__name__, "rms_mm": result.rms_mm, "arc_deg": result.arc_deg}
+    if hasattr(result, "inliers"):  # CircleFit
+        entry |= {
+            "method": result.method,
+            "radius_mm": result.radius_mm,
+            "distance_sd_mm": result.distance_sd_mm,
+            "n_points": int(result.inliers.size),
+            "n_inliers": int(result.inliers.sum()),
+        }
+    else:
+        entry["n_poses"] = int(len(result.angles_rad))
+    return entry
+
+
 def from_results(
-    *results, data_sha256: str | None = None, bound: Mapping | None = None, extra: Mapping | None = None
+    *results,
+    data_sha256: str | None = None,
+    bound: Mapping | None = None,
+    extra: Mapping | None = None,
+    transforms: Mapping | None = None,
+    points: Mapping | None = None,
 ) -> CalibrationRecord:
     """One record from one or more solver results, with their provenance.
 
@@ -340,14 +407,21 @@ def from_results(
         camera as those, the right as ``K_right``, ``dist_right``, and ``T_right_left``; a hand-eye
         result ``T_scope_cam`` and ``T_tracker_grid``; a pivot ``T_tool_tip`` and ``T_tracker_pivot``
         (translations: the tip in the tool frame and the pivot in the tracker frame, as PLUS stores
-        ``StylusTipToStylus``); an invariant point ``T_scope_cam`` and ``T_tracker_point``. A later
-        result's transform of the same name replaces an earlier one's.
+        ``StylusTipToStylus``); an invariant point ``T_scope_cam`` and ``T_tracker_point``; a
+        rotation-centre ``CircleFit`` or a ``ScrewAxis`` its diagnostics in the provenance only (their
+        frames are the caller's to name, with ``transforms`` and ``points``). A later result's camera,
+        and transform of the same name, replace an earlier one's.
     data_sha256 : str, optional
         Checksum of the data the results came from (e.g. ``endolab.io.session.session_checksum``).
     bound : mapping, optional
         A precision bound to keep beside the estimate, e.g. ``{"name": "CRB", "sd_mm": 0.4}``.
     extra : mapping, optional
         More JSON-safe provenance keys.
+    transforms : mapping, optional
+        More ``T_dst_src`` transforms (mm), added after the results' (and replacing theirs of the same
+        name).
+    points : mapping, optional
+        Named points and vectors (:attr:`CalibrationRecord.points`).
 
     Returns
     -------
@@ -358,13 +432,14 @@ def from_results(
     if not results:
         raise InputError("from_results needs at least one solver result")
     camera: dict = {}
-    transforms: dict = {}
+    named: dict = {}
     solvers = []
     for result in results:
         cam, T, entry = _result_parts(result)
         camera.update(cam)
-        transforms.update(T)
+        named.update(T)
         solvers.append(entry)
+    named.update(transforms or {})
     packages = package_versions()
     provenance = {
         "endolab": packages["endolab"],
@@ -375,4 +450,6 @@ def from_results(
         "data_sha256": data_sha256,
         **dict(extra or {}),
     }
-    return CalibrationRecord(transforms=transforms, provenance=jsonable(provenance, "provenance"), **camera)
+    return CalibrationRecord(
+        transforms=named, points=dict(points or {}), provenance=jsonable(provenance, "provenance"), **camera
+    )

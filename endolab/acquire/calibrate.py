@@ -71,10 +71,11 @@ class CalibrationReport:
         Residual of each view or pose (``residual_label`` says which and in which unit).
     residual_label : str
     outliers : numpy.ndarray of bool, shape (V,)
-    coverage_kind : {"image", "direction"}
+    coverage_kind : {"image", "direction", "circle"}
         ``"image"``: ``coverage_points`` are the detected corners of each view (px) in an image of
         ``image_size``; ``"direction"``: one (2,) point per pose, the tool's direction about the mean
-        (deg), the cone the pivoting swept.
+        (deg), the cone the pivoting swept; ``"circle"``: one (2,) point per sample of a rotation in
+        the plane of its fitted circle (mm), drawn with ``coverage_circle``.
     coverage_points : tuple of numpy.ndarray
     coverage_label : str
     image_size : tuple of int, or None
@@ -82,6 +83,13 @@ class CalibrationReport:
         Header of the per-view table.
     rows : tuple of tuple
         The per-view table (the HTML page shows it; flagged rows end in ``"outlier"``).
+    coverage_outliers : numpy.ndarray of bool, optional
+        Flags of the coverage points when they are not the views of ``residuals`` (default:
+        ``outliers``).
+    coverage_circle : ((float, float), float), optional
+        ``"circle"``: the fitted circle's centre and radius in the coverage plane (mm).
+    view_kind : str
+        What a view is, for the residual panel's axis when there are too many to name (``"pose"``).
     """
 
     title: str
@@ -96,6 +104,9 @@ class CalibrationReport:
     image_size: tuple | None = None
     columns: tuple = ()
     rows: tuple = ()
+    coverage_outliers: np.ndarray | None = None
+    coverage_circle: tuple | None = None
+    view_kind: str = "pose"
 
 
 @dataclass(frozen=True)

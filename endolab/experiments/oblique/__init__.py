@@ -94,6 +94,15 @@ and :class:`ObliqueScopeCalibration` consumes its observations with feedback at 
 ``run(params, "live", camera=..., tracker_url=..., tools=...)`` takes the recording plan's stills from a
 camera (:func:`camera_source`; the tracker defaults to the emulator, with the simulated truth).
 
+Calibrate your own scope
+------------------------
+``endolab calibrate oblique`` (:func:`calibrate_oblique`, :mod:`.procedure`) runs steps 1-4 from a
+recorded session, the emulator or a live tracker and camera (:class:`LiveSource` with
+:class:`LivePrompts`) and writes a calibration file (:func:`oblique_record`) and a report
+(:mod:`.calibration_report`); :func:`read_oblique_calibration` reads the file back as an
+:class:`ObliqueCalibrationFile` whose ``camera_at(T_tracker_ems1, T_tracker_ems2)`` is the
+rotation-corrected camera of a new pose.
+
 Recorded session: ``endolab record-dataset 000 --out data/oblique_000`` runs the NDI emulator (Aurora
 profile, a virtual clock) on :func:`recording_scene`, records every poll through
 :class:`endolab.io.session.Recorder` and adds the rendered stills (:func:`record_dataset` with
@@ -107,8 +116,9 @@ images), :mod:`.sources` (observations: simulated, emulated, recorded, live; the
 one trial), :mod:`.readings` (Experiment 3's two readings and their budgets), :mod:`.tables` (the
 paper's tables and Fig. 6), :mod:`.findings` (the fidelity items, the closing note), :mod:`.sweeps`
 (the analyses beyond the paper),
-:mod:`.study` (the Monte-Carlo study), :mod:`.run` (:func:`run`). Everything public is importable
-from ``endolab.experiments.oblique``.
+:mod:`.study` (the Monte-Carlo study), :mod:`.run` (:func:`run`), :mod:`.procedure`,
+:mod:`.oblique_file` and :mod:`.calibration_report` (``endolab calibrate oblique``, its file and report).
+Everything public is importable from ``endolab.experiments.oblique``.
 
 No parameter here was chosen to reproduce a published number; every value is from the paper (with its
 place) or marked ASSUMPTION.
@@ -134,15 +144,22 @@ from .equations import o_img_exact_candidates as o_img_exact_candidates
 from .equations import o_img_midpoint as o_img_midpoint
 from .equations import points_in_ems1 as points_in_ems1
 from .equations import rotation_angle_circle as rotation_angle_circle
+from .equations import rotation_angle_plane as rotation_angle_plane
 from .equations import rotation_angle_screw as rotation_angle_screw
 from .findings import closing_note as closing_note
 from .findings import fidelity_items as fidelity_items
 from .live import CameraSource as CameraSource
 from .live import camera_source as camera_source
+from .oblique_file import POINTS as POINTS
+from .oblique_file import ObliqueCalibrationFile as ObliqueCalibrationFile
+from .oblique_file import oblique_record as oblique_record
+from .oblique_file import read_oblique_calibration as read_oblique_calibration
 from .params import ESTIMATORS as ESTIMATORS
 from .params import EXP3_PROTOCOLS as EXP3_PROTOCOLS
 from .params import PUBLISHED as PUBLISHED
 from .params import Params as Params
+from .procedure import LivePrompts as LivePrompts
+from .procedure import calibrate_oblique as calibrate_oblique
 from .readings import BUDGET_COLUMNS as BUDGET_COLUMNS
 from .readings import error_budget_summary as error_budget_summary
 from .readings import experiment3 as experiment3

@@ -571,7 +571,8 @@ class ObliqueScopeCalibration:
         try:
             cal = self._fcalib(image, poses)
         except (InputError, DetectionError) as exc:
-            return self._say(Feedback(step, False, f"{step}: calibration image not accepted: {exc}"))
+            msg = f"{step}: calibration image not accepted: {exc}"
+            return self._say(Feedback(step, False, msg, {"error": type(exc).__name__}))
         self.calibrations.append(cal)
         return self._say(self._after_image(step, cal))
 
@@ -622,25 +623,44 @@ class ObliqueScopeCalibration:
         return fb
 
     # ---- a whole run -------------------------------------------------------------------------------
-    def run(self, source) -> list[Feedback]:
+    def run(self, source, *, on_feedback=None) -> list[Feedback]:
         """Consume a source's observations (sweep, pose1, adjust..., pose2; later ones are ignored here)
-        and return the feedback of every step."""
+        and return the feedback of every step.
+
+        A refused Pose 1 or Pose 2 is taken again from the source's next observation of that label (a
+        live source asks for it again); the run ends when the calibration is complete or the source
+        has no more observations.
+
+        Parameters
+        ----------
+        source : object with ``observations()``
+            Any source of :class:`~.sources.Observation` (recorded, emulated, live, a list).
+        on_feedback : callable, optional
+            Called with each :class:`Feedback` as soon as it is made (progress, step 3's guidance).
+        """
         out = []
+
+        def say(fb: Feedback) -> None:
+            out.append(fb)
+            if on_feedback is not None:
+                on_feedback(fb)
+
         swept = False
         for ob in source.observations():
             if ob.kind == "sweep":
                 self.add_sweep_sample(ob.T_tracker_ems1, ob.T_tracker_ems2)
                 continue
             if not swept:
-                out.append(self.finish_sweep())
+                say(self.finish_sweep())
                 swept = True
             if ob.label == "pose1" and not self.calibrations:
-                out.append(self.add_image(ob.image, ob.T_tracker_ems1, ob.T_tracker_ems2, ob.T_tracker_plate))
+                say(self.add_image(ob.image, ob.T_tracker_ems1, ob.T_tracker_ems2, ob.T_tracker_plate))
             elif ob.label == "adjust" and self.calibrations:
-                out.append(self.guide(ob.T_tracker_ems1, ob.T_tracker_ems2))
-            elif ob.label == "pose2" and self.result is None:
-                out.append(self.add_image(ob.image, ob.T_tracker_ems1, ob.T_tracker_ems2, ob.T_tracker_plate))
-                break
+                say(self.guide(ob.T_tracker_ems1, ob.T_tracker_ems2))
+            elif ob.label == "pose2" and self.calibrations and self.result is None:
+                say(self.add_image(ob.image, ob.T_tracker_ems1, ob.T_tracker_ems2, ob.T_tracker_plate))
+                if self.result is not None:
+                    break
         return out
 
 

@@ -136,14 +136,39 @@ def rotation_angle_circle(circle: CircleFit, p_ems1_initial, p_ems1, *, signed_a
     numpy.ndarray, shape (N,)
         Signed angles (rad) in (-pi, pi].
     """
-    n = circle.normal / np.linalg.norm(circle.normal)
-    a = as_float_array(p_ems1_initial, "p_ems1_initial", (3,)) - circle.centre
-    b = np.atleast_2d(as_float_array(p_ems1, "p_ems1")) - circle.centre
+    return rotation_angle_plane(
+        circle.centre, circle.normal, p_ems1_initial, p_ems1, signed_about=signed_about
+    )
+
+
+def rotation_angle_plane(o_ems1, normal_ems1, p_ems1_initial, p_ems1, *, signed_about=None) -> np.ndarray:
+    """:func:`rotation_angle_circle` from the circle's centre and plane normal alone (as a calibration
+    file keeps them).
+
+    Parameters
+    ----------
+    o_ems1 : array_like, shape (3,)
+        ``O_EMS1`` (mm).
+    normal_ems1 : array_like, shape (3,)
+        Normal of step 1's circle plane (any length, either sign: only the plane counts).
+    p_ems1_initial, p_ems1, signed_about
+        As in :func:`rotation_angle_circle`.
+
+    Returns
+    -------
+    numpy.ndarray, shape (N,)
+        Signed angles (rad) in (-pi, pi].
+    """
+    o = as_float_array(o_ems1, "o_ems1", (3,))
+    n = as_float_array(normal_ems1, "normal_ems1", (3,))
+    n = n / np.linalg.norm(n)
+    a = as_float_array(p_ems1_initial, "p_ems1_initial", (3,)) - o
+    b = np.atleast_2d(as_float_array(p_ems1, "p_ems1")) - o
     a, b = a - (a @ n) * n, b - (b @ n)[:, None] * n
     cosang = (b @ a) / (np.linalg.norm(a) * np.linalg.norm(b, axis=1))
     mag = np.arccos(np.clip(cosang, -1.0, 1.0))
     if signed_about is None:
-        sign = eq6_sign(circle.centre, circle.centre + a, circle.centre + b)
+        sign = eq6_sign(o, o + a, o + b)
     else:
         u = as_float_array(signed_about, "signed_about", (3,))
         sign = np.sign(np.cross(a, b) @ u)

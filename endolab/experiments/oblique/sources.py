@@ -388,9 +388,11 @@ class LiveSource:
         The scope's camera.
     tools : dict
         ``{"ems1": name, "ems2": name, "plate": name}`` as the tracker reports them.
-    triggers : sequence of (label, callable)
+    triggers : iterable of (label, callable)
         After step 1, for each label (``"pose1"``, ``"adjust"``..., ``"pose2"``) the callable is called
-        and the observation is taken when it returns (e.g. a foot pedal, or ``input``).
+        and the observation is taken when it returns (e.g. a foot pedal, or ``input``). Consumed
+        lazily, one pair per observation, so it may decide the next label from the feedback so far
+        (:class:`~.procedure.LivePrompts`: Pose 1 until it is accepted, then Pose 2).
     sweep_s, rate_hz : float
         Step 1's recording (paper: 15 s at 12 Hz).
     """
@@ -399,7 +401,10 @@ class LiveSource:
         self, tracker, video, tools: dict, triggers, *, sweep_s: float = 15.0, rate_hz: float = 12.0
     ):
         self.tracker, self.video, self.tools = tracker, video, dict(tools)
-        self.triggers, self.sweep_s, self.rate_hz = list(triggers), float(sweep_s), float(rate_hz)
+        missing = [s for s in SENSORS if s not in self.tools]
+        if missing:
+            raise InputError(f"tools must name the tracker's tool of every sensor; {missing} missing")
+        self.triggers, self.sweep_s, self.rate_hz = triggers, float(sweep_s), float(rate_hz)
 
     def _poses(self, frame) -> list[np.ndarray]:
         return [frame.pose(self.tools[s]) for s in SENSORS]

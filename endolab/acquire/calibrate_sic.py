@@ -18,13 +18,13 @@ import numpy as np
 from ..errors import InputError
 from .calibrate import CalibrationReport, CalibrationRun, describe_pattern
 
-__all__ = ["SIC_MODELS", "calibrate_single_image_file"]
+__all__ = ["SIC_MODELS", "sic_models", "calibrate_single_image_file"]
 
 #: ``--model`` names and the radial models of :data:`endolab.solvers.sic.RADIAL_MODELS` they ask for.
 SIC_MODELS = {"div1": "div1", "div2": "div2", "kb": "kb2", "poly2": "poly2"}
 
 
-def _models(models) -> tuple[str, ...]:
+def sic_models(models) -> tuple[str, ...]:
     """The 2-parameter models to try after div1, from ``--model`` names (div1 is always fitted)."""
     names = tuple(models)
     bad = [m for m in names if m not in SIC_MODELS]
@@ -66,7 +66,7 @@ def calibrate_single_image_file(path, pattern, *, models=("div1", "div2", "kb", 
     from ..io.calibration_inputs import files_sha256, read_image
     from ..solvers.sic import calibrate_single_image
 
-    try_models = _models(models)
+    try_models = sic_models(models)
     describe_pattern(pattern)
     path = Path(path)
     if not path.is_file():

@@ -8,7 +8,14 @@ import sys
 from ..errors import InputError
 from ..io.video import BACKENDS
 
-__all__ = ["add_acquisition_commands", "positive_float", "positive_int"]
+__all__ = [
+    "add_acquisition_commands",
+    "add_camera_options",
+    "capture_options",
+    "positive_float",
+    "positive_int",
+    "tool_specs",
+]
 
 
 def positive_float(text: str) -> float:
@@ -74,7 +81,6 @@ def _progress_line(p: dict) -> None:
 
 def _tracker_source(args):
     from ..acquire import EmulatedTrackerSource, LiveTrackerSource
-    from ..io.ndi import ToolSpec
 
     if args.emulate:
         if args.tool:
@@ -85,25 +91,51 @@ def _tracker_source(args):
         return EmulatedTrackerSource(args.emulate, scenario=args.scenario)
     if not args.url:
         raise InputError("record needs --url URL (a serial port or socket://host:8765) or --emulate DEVICE")
+    return LiveTrackerSource(args.url, tool_specs(args.tool), baud=args.baud)
+
+
+def tool_specs(specs) -> list:
+    """``--tool NAME[=ROM]`` options as ToolSpecs; a missing or foreign .rom is refused before anything
+    connects."""
+    from ..io.ndi import ToolSpec
+
     tools = []
-    for spec in args.tool or []:
+    for spec in specs or []:
         name, _, rom = spec.partition("=")
         tools.append(ToolSpec(name, rom=rom or None))
-        tools[-1].rom_bytes()  # a missing or foreign .rom is refused before anything connects
-    return LiveTrackerSource(args.url, tools, baud=args.baud)
+        tools[-1].rom_bytes()
+    return tools
 
 
-def _capture_source(args):
-    """The camera of ``record --video``: one device, split in software with ``--stereo``, or two."""
-    from ..acquire import CaptureVideoSource, SplitVideoSource, StereoVideoSource
-
-    opts = {
+def capture_options(args) -> dict:
+    """The ``CaptureVideoSource`` keywords of the camera options (:func:`add_camera_options`)."""
+    return {
         "backend": args.backend,
         "width": args.width,
         "height": args.height,
         "fps": args.fps,
         "fourcc": args.fourcc,
     }
+
+
+def add_camera_options(p, fps_help: str = "camera frame rate to request (Hz)") -> None:
+    """``--fps --width --height --fourcc --backend``: what to ask of a camera (``--video SRC``)."""
+    p.add_argument("--fps", type=positive_float, help=fps_help)
+    p.add_argument("--width", type=positive_int, help="camera frame width to request (px)")
+    p.add_argument("--height", type=positive_int, help="camera frame height to request (px)")
+    p.add_argument("--fourcc", type=_fourcc, help="camera pixel format to request, e.g. MJPG or YUYV")
+    p.add_argument(
+        "--backend",
+        choices=sorted(BACKENDS),
+        help="OpenCV capture backend (default: OpenCV's choice); the manifest records what was granted",
+    )
+
+
+def _capture_source(args):
+    """The camera of ``record --video``: one device, split in software with ``--stereo``, or two."""
+    from ..acquire import CaptureVideoSource, SplitVideoSource, StereoVideoSource
+
+    opts = capture_options(args)
     if args.video_right is not None:
         if args.stereo:
             raise InputError("--video-right is a second device: drop --stereo (which splits one frame)")
@@ -293,19 +325,7 @@ def add_acquisition_commands(sub) -> None:
         help="stereo from one device: split each --video frame into views 'left' and 'right'",
     )
     rec.add_argument("--simulate-video", action="store_true", help="record the simulated camera")
-    rec.add_argument(
-        "--fps",
-        type=positive_float,
-        help="camera frame rate to request (Hz; simulated camera: 30 by default)",
-    )
-    rec.add_argument("--width", type=positive_int, help="camera frame width to request (px)")
-    rec.add_argument("--height", type=positive_int, help="camera frame height to request (px)")
-    rec.add_argument("--fourcc", type=_fourcc, help="camera pixel format to request, e.g. MJPG or YUYV")
-    rec.add_argument(
-        "--backend",
-        choices=sorted(BACKENDS),
-        help="OpenCV capture backend (default: OpenCV's choice); the manifest records what was granted",
-    )
+    add_camera_options(rec, "camera frame rate to request (Hz; simulated camera: 30 by default)")
     rec.add_argument("--duration", type=positive_float, help="seconds to record (default: until Ctrl-C)")
     rec.add_argument("--polls", type=positive_int, help="tracker polls to record")
     rec.add_argument(

@@ -3,9 +3,11 @@
 Procedures: ``camera`` (Zhang, from a folder of chessboard or ChArUco images), ``stereo`` (both
 cameras and ``T_right_left`` from pairs of images), ``pivot`` (a tracked tool's tip, from a recorded
 session or a pose file), ``hand-eye`` (AX = XB from scope poses and camera pose files, or a folder of
-images posed by PnP with a camera calibration) and ``invariant-point`` (paper 002's hand-eye from a
-fixed dot triangulated in the camera) and ``single-image`` (paper 000's single-image calibration from
-one image of a tilted pattern). The computation is :mod:`endolab.acquire.calibrate` and its
+images posed by PnP with a camera calibration), ``invariant-point`` (paper 002's hand-eye from a
+fixed dot triangulated in the camera), ``single-image`` (paper 000's single-image calibration from
+one image of a tilted pattern) and ``oblique`` (paper 000's oblique-scope calibration: the head's
+rotation centre, two single-image calibrations, ``O_IMG``; :mod:`.calibrate_oblique`, its computation
+in :mod:`endolab.experiments.oblique.procedure`). The computation is :mod:`endolab.acquire.calibrate` and its
 ``calibrate_*`` siblings; the file is written through :mod:`endolab.io.calibration_files` (the format
 from ``--out``'s suffix or ``--format``), atomically, and only after the calibration succeeded; the
 outputs are checked before any work, so a bad ``--out`` fails at once. The report
@@ -134,11 +136,12 @@ def _check_outputs(args) -> None:
 
 
 def _write(args, run) -> None:
-    from ..io.calibration_files import write_calibration
+    from ..io.calibration_files import not_kept, write_calibration
     from ..io.calibration_report import write_report
     from ..plotting.calibration_report import report_png
 
     written = write_calibration(run.record, args.out, args.format)
+    sys.stderr.write("".join(f"note: {line}\n" for line in not_kept(run.record, args.out, args.format)))
     if args.report is not None:
         rep = run.report
         png = report_png(rep)
@@ -263,9 +266,20 @@ def _single_image(args) -> int:
     return 0
 
 
-def _add_single_image(sub) -> None:
+def sic_model_option(p) -> None:
+    """``--model``: the single-image calibration's radial models (single-image, oblique)."""
     from ..acquire.calibrate_sic import SIC_MODELS
 
+    p.add_argument(
+        "--model",
+        nargs="+",
+        choices=tuple(SIC_MODELS),
+        default=list(SIC_MODELS),
+        help="radial models to fit (all); div1 is always fitted, the best by BIC is kept",
+    )
+
+
+def _add_single_image(sub) -> None:
     si = sub.add_parser(
         "single-image",
         help="paper 000's single-image calibration (camera, distortion, pose) from one pattern image",
@@ -277,13 +291,7 @@ def _add_single_image(sub) -> None:
     )
     si.add_argument("--image", required=True, metavar="FILE", help="the image of the pattern")
     _pattern_options(si, required=True)
-    si.add_argument(
-        "--model",
-        nargs="+",
-        choices=tuple(SIC_MODELS),
-        default=list(SIC_MODELS),
-        help="radial models to fit (all); div1 is always fitted, the best by BIC is kept",
-    )
+    sic_model_option(si)
     _outputs(si)
     si.set_defaults(func=_single_image)
 
@@ -439,7 +447,9 @@ def _add_pivot(sub) -> None:
 
 
 def add_calibrate_commands(sub) -> None:
-    """Add ``calibrate camera|pivot|hand-eye|stereo|invariant-point|single-image`` to the parsers ``sub``."""
+    """Add ``calibrate camera|pivot|hand-eye|stereo|invariant-point|single-image|oblique`` to ``sub``."""
+    from .calibrate_oblique import add_oblique
+
     cal = sub.add_parser(
         "calibrate",
         help="calibrate a camera or a tracked tool; write a calibration file and a report",
@@ -447,8 +457,9 @@ def add_calibrate_commands(sub) -> None:
         "the suffix) and, with --report, a PNG/HTML report: residuals per view, coverage, the Cramer-Rao "
         "bound of the achieved design, outliers.",
         epilog="Procedures: camera, pivot, hand-eye (from pose files or images), stereo, invariant-point "
-        "(paper 002's hand-eye from a fixed dot), single-image (paper 000's SIC). Run 'endolab "
-        "calibrate PROCEDURE --help' for its options and examples.",
+        "(paper 002's hand-eye from a fixed dot), single-image (paper 000's SIC), oblique (paper 000's "
+        "oblique-scope calibration, from a recorded session, the emulator or a live tracker and camera). "
+        "Run 'endolab calibrate PROCEDURE --help' for its options and examples.",
     )
     cal.set_defaults(func=lambda _args: (cal.print_help(sys.stderr), 2)[1])
     procs = cal.add_subparsers(dest="calibrate_action", metavar="PROCEDURE")
@@ -458,3 +469,4 @@ def add_calibrate_commands(sub) -> None:
     _add_stereo(procs)
     _add_invariant_point(procs)
     _add_single_image(procs)
+    add_oblique(procs)

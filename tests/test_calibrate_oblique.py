@@ -141,14 +141,15 @@ def test_poly2_goes_to_opencv_and_one_transform_to_itk(tmp_path, capsys):
     np.testing.assert_allclose(F @ np.array(q), se3.transform_points(se3.inv(T), p[None])[0], atol=1e-6)
 
 
-def test_a_division_or_kannala_brandt_camera_is_refused_by_other_formats(calibrated, tmp_path, capsys):
+def test_a_kannala_brandt_camera_is_refused_by_opencv_and_left_out_of_itk(calibrated, tmp_path, capsys):
     d, _, _ = calibrated
     out = tmp_path / "scope.yml"
     assert main(["calibrate", "oblique", "--session", str(SESSION), "--out", str(out)]) == 3
     one_error_line(capsys, "holds only a radtan camera", "--model poly2")  # refused before any work
-    assert main(["convert", str(d / "scope.json"), str(tmp_path / "T.tfm"), "--transform", "T_ems1_cam"]) == 3
-    one_error_line(capsys, "Kannala-Brandt", "--model poly2")
     assert list(tmp_path.iterdir()) == []
+    # an ITK file holds one transform and no camera: it is written, and the camera is said to be left out
+    assert main(["convert", str(d / "scope.json"), str(tmp_path / "T.tfm"), "--transform", "T_ems1_cam"]) == 0
+    assert "the camera is left out" in capsys.readouterr().err
 
 
 def test_named_points_round_trip_in_endolab_json_only(tmp_path):
@@ -198,7 +199,8 @@ def test_reading_another_calibration_as_oblique_says_what_it_lacks(calibrated, t
 def test_help_lists_the_procedure_and_shows_examples(capsys):
     with pytest.raises(SystemExit) as done:
         main(["calibrate", "--help"])
-    assert done.value.code == 0 and "oblique (paper 000's oblique-scope calibration" in capsys.readouterr().out
+    help_text = capsys.readouterr().out
+    assert done.value.code == 0 and "oblique (paper 000's oblique-scope calibration" in help_text
     with pytest.raises(SystemExit):
         main(["calibrate", "oblique", "--help"])
     text = capsys.readouterr().out

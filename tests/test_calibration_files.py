@@ -22,6 +22,7 @@ from endolab.io.calibration_files import (
     CalibrationRecord,
     detect_format,
     from_results,
+    not_kept,
     read_calibration,
     write_calibration,
 )
@@ -347,6 +348,7 @@ def test_convert_errors_are_one_line_with_their_status(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--transform NAME" in err
     assert main(["convert", str(src), str(tmp_path / "T_scope_cam.tfm"), "--transform", "T_scope_cam"]) == 0
+    assert "the camera is left out" in capsys.readouterr().err  # a note, not an error
     (tmp_path / "bad.json").write_text('{"format": "endolab-calibration", "vers')
     assert main(["convert", str(tmp_path / "bad.json"), str(tmp_path / "y.yml")]) == 5
     err = capsys.readouterr().err
@@ -442,8 +444,6 @@ def test_a_camera_model_with_the_wrong_coefficients_is_refused(tmp_path):
         ("cam.yml", None, "OpenCV FileStorage"),
         ("cam.xml", "opencv", "OpenCV FileStorage"),
         ("sks", None, "SciKit-Surgery"),
-        ("T_scope_cam.tfm", None, "ITK"),
-        ("plus.xml", "plus", "PLUS"),
     ],
 )
 @pytest.mark.parametrize("model", sorted(_MODEL_DIST))
@@ -455,6 +455,20 @@ def test_other_formats_refuse_a_camera_that_is_not_radtan(tmp_path, name, fmt, w
     msg = str(err.value)
     assert "\n" not in msg and f"({model})" in msg and what in msg and "write .json" in msg
     assert not path.exists() and list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    "name, fmt", [("T_scope_cam.tfm", None), ("plus.xml", "plus"), ("T_scope_cam.txt", "sksurgery")]
+)
+@pytest.mark.parametrize("model", ["radtan", *sorted(_MODEL_DIST)])
+def test_transform_only_formats_write_the_transform_and_leave_the_camera_out(tmp_path, name, fmt, model):
+    dist = _MODEL_DIST.get(model, DIST)
+    rec = _record(camera_model=model, dist=dist, transforms={"T_scope_cam": T_KNOWN})
+    path = tmp_path / name
+    write_calibration(rec, path, fmt)
+    np.testing.assert_allclose(read_calibration(path, fmt).transforms["T_scope_cam"], T_KNOWN, atol=1e-9)
+    notes = not_kept(rec, path, fmt)
+    assert len(notes) == 1 and "the camera is left out" in notes[0]
 
 
 def test_convert_refuses_a_division_camera_to_opencv(tmp_path, capsys):

@@ -216,9 +216,17 @@ _FORMAT_NAMES = {
 }
 
 
+def _holds_camera(path: Path, fmt: str) -> bool:
+    """Whether ``fmt`` at ``path`` stores a camera (ITK files, PLUS configurations and a single 4x4
+    ``.txt`` hold transforms only)."""
+    return fmt in ("endolab", "opencv") or (fmt == "sksurgery" and path.suffix.lower() != ".txt")
+
+
 def _check_camera_model(record: CalibrationRecord, path: Path, fmt: str) -> None:
-    """Refuse a camera that is not radtan in a format that would keep it as (or drop it from) radtan."""
-    if fmt == "endolab" or record.K is None or record.camera_model == "radtan":
+    """Refuse a camera that is not radtan in a format that would store it as radtan."""
+    if fmt == "endolab" or not _holds_camera(path, fmt) or record.K is None:
+        return
+    if record.camera_model == "radtan":
         return
     raise InputError(
         f"{path}: this calibration holds {describe_camera_model(record.camera_model)}, which "
@@ -241,13 +249,18 @@ def not_kept(record: CalibrationRecord, path, fmt: str | None = None) -> list[st
     """
     path = Path(path)
     fmt = detect_format(path, writing=True) if fmt is None else _check_format(fmt, path, writing=True)
-    if fmt == "endolab" or not record.points:
+    if fmt == "endolab":
         return []
-    names = ", ".join(sorted(record.points))
-    return [
-        f"{path} ({fmt}) leaves out the named points {names}: only endolab's .json holds them (keep the "
-        ".json beside it)"
-    ]
+    out = []
+    if record.K is not None and not _holds_camera(path, fmt):
+        out.append(f"{path} ({fmt}) holds transforms only: the camera is left out (keep the .json beside it)")
+    if record.points:
+        names = ", ".join(sorted(record.points))
+        out.append(
+            f"{path} ({fmt}) leaves out the named points {names}: only endolab's .json holds them (keep "
+            "the .json beside it)"
+        )
+    return out
 
 
 def write_calibration(
@@ -260,16 +273,17 @@ def write_calibration(
     PLUS files keep no solver residuals except OpenCV's ``avg_reprojection_error`` and endolab's
     ``endolab_provenance`` string); endolab's JSON keeps everything.
 
-    Only endolab's JSON holds a camera model other than radtan (``record.camera_model``); the other
-    formats refuse such a record (before anything is written) rather than store its coefficients as
-    OpenCV's or drop the camera silently.
+    Only endolab's JSON holds a camera model other than radtan (``record.camera_model``); OpenCV files
+    and SciKit-Surgery folders refuse such a record (before anything is written) rather than store its
+    coefficients as OpenCV's. ITK files, PLUS configurations and a single 4x4 ``.txt`` hold transforms
+    only and leave any camera out (:func:`not_kept` says so).
 
     Raises
     ------
     InputError
         Unknown or ambiguous format, wrong suffix, nothing the format can hold, several transforms
-        for a one-transform format without ``transform``, or a camera that is not radtan for a
-        format other than endolab's.
+        for a one-transform format without ``transform``, or a camera that is not radtan for OpenCV
+        or a SciKit-Surgery folder.
     """
     if not isinstance(record, CalibrationRecord):
         raise InputError(f"record must be a CalibrationRecord; got {type(record).__name__}")

@@ -191,33 +191,9 @@ def test_pivot_from_a_folder_of_pose_files_matches_least_squares(tmp_path, capsy
 
 
 def _frames(T_pointer: np.ndarray, with_other: bool):
-    from endolab.io.tracking import TrackerFrame
+    from tests.helpers.frames import tracker_frames
 
-    frames = []
-    for i, T in enumerate(T_pointer):
-        tools = ("pointer", "ref") if with_other else ("pointer",)
-        q, t = se3.to_quat_wxyz(T)
-        k = len(tools)
-        frames.append(
-            TrackerFrame(
-                seq=i,
-                t_tx_ns=i * 20_000_000,
-                t_rx_ns=i * 20_000_000 + 1000,
-                dev="ndi0",
-                tools=tools,
-                handles=tuple(range(1, k + 1)),
-                state=("OK",) * k,
-                q_wxyz=np.tile(q, (k, 1)),
-                t_mm=np.tile(t, (k, 1)),
-                error=np.full(k, 0.1),
-                port_status=np.zeros(k, np.int64),
-                frame=np.full(k, i, np.int64),
-                system_status=0,
-                reply="BX",
-                dup=np.zeros(k, bool),
-            )
-        )
-    return frames
+    return tracker_frames({"pointer": T_pointer, "ref": T_pointer} if with_other else {"pointer": T_pointer})
 
 
 def test_pivot_from_an_ndi_csv_and_a_recorded_session(tmp_path, capsys):

@@ -15,9 +15,10 @@ camera     :func:`detect_folder` (chessboard, ChArUco)  :func:`.camera_calib.cal
                                                         predicted SD of the intrinsics
 pivot      :func:`load_tool_poses`                      :func:`.pivot.solve_pivot`;
                                                         :func:`.bounds_points.crlb_pivot`
-hand-eye   scope poses and camera (pattern) poses,      :func:`.handeye.solve_hand_eye` (AX = XB);
-           paired by order (:func:`load_tool_poses`)    :func:`.bounds.hand_eye_bound`
 =========  ===========================================  ===================================================
+
+Hand-eye (AX = XB, AX = YB, AX = BYC) is :mod:`.calibrate_handeye`, from pose files and images
+(:mod:`.calibrate_images`); invariant-point, stereo and single-image have their modules beside it.
 
 Outliers: a view (or pose) is flagged when its residual exceeds :data:`OUTLIER_FACTOR` times the
 median; flagged views are reported, not removed (RANSAC pivot calibration removes its own).
@@ -42,7 +43,6 @@ __all__ = [
     "calibrate_camera_folder",
     "load_tool_poses",
     "calibrate_pivot_poses",
-    "calibrate_hand_eye_poses",
     "cone_deg",
     "timed_rows",
     "flag_outliers",
@@ -325,8 +325,12 @@ def _camera_report(result, names, dets, found: FolderDetections, pattern) -> Cal
 # ---- pivot ---------------------------------------------------------------------------------------
 
 
-def load_tool_poses(*, session=None, poses=None, tool: str | None = None, dev: str = "ndi0"):
+def load_tool_poses(
+    *, session=None, poses=None, tool: str | None = None, dev: str = "ndi0", tool_option: str = "--tool"
+):
     """One tool's poses from a recorded session (``session``) or a pose file or folder (``poses``).
+
+    ``tool_option`` is the command-line option that names ``tool``, for the messages.
 
     Returns
     -------
@@ -348,7 +352,7 @@ def load_tool_poses(*, session=None, poses=None, tool: str | None = None, dev: s
             "give one source of poses: a recorded session (--session DIR) or a pose file (--poses)"
         )
     if poses is not None:
-        return read_tool_poses(poses, tool)
+        return read_tool_poses(poses, tool, tool_option=tool_option)
     s = Session(session)
     if dev not in s.trackers:
         have = ", ".join(s.trackers) or "none"
@@ -361,11 +365,13 @@ def load_tool_poses(*, session=None, poses=None, tool: str | None = None, dev: s
         if len(tools) > 1:
             raise InputError(
                 f"session {session} tracked {len(tools)} tools ({', '.join(tools)}); pick one with "
-                "--tool NAME"
+                f"{tool_option} NAME"
             )
         tool = tools[0]
     elif tool not in tools:
-        raise InputError(f"session {session} has no tool {tool!r} (it has: {', '.join(tools)}); check --tool")
+        raise InputError(
+            f"session {session} has no tool {tool!r} (it has: {', '.join(tools)}); check {tool_option}"
+        )
     t, T, _, _ = s.track(tool, dev)
     return ToolPoses(T, t - (t[0] if len(t) else 0.0), tool, tuple(tools), "session")
 
@@ -501,127 +507,3 @@ def _pivot_report(result, poses, T, idx, res, out, bound) -> CalibrationReport:
         columns=("pose", "time (s)", "residual (mm)", "flag"),
         rows=rows,
     )
-
-
-# ---- hand-eye ------------------------------------------------------------------------------------
-
-
-def calibrate_hand_eye_poses(
-    scope,
-    camera,
-    method: str = "tsai",
-    *,
-    tracker_sigma: tuple[float, float] = (0.25, 0.005),
-    camera_sigma: tuple[float, float] = (0.5, 0.005),
-    view_names=None,
-    extra=None,
-    data_sha256: str | None = None,
-) -> CalibrationRun:
-    """Hand-eye calibration (AX = XB, moving the scope) from paired scope and camera poses.
-
-    Parameters
-    ----------
-    scope : endolab.io.calibration_inputs.ToolPoses
-        ``T_tracker_scope`` per view.
-    camera : endolab.io.calibration_inputs.ToolPoses
-        ``T_cam_grid`` per view (the pattern's pose in the camera, e.g. from ``solvePnP``), in the
-        same order.
-    method : str
-        A closed form of :data:`endolab.solvers.handeye.HAND_EYE_METHODS`.
-    tracker_sigma, camera_sigma : (float, float)
-        Noise ``(translation mm, rotation rad)`` of the scope and camera poses, for the Cramér-Rao
-        bound (and the solver's outlier test).
-    view_names : sequence of str, optional
-        A name per view (e.g. its image file) for the report; the view's index by default.
-    extra : mapping, optional
-        More provenance for the record (e.g. the PnP residuals of views posed from images).
-    data_sha256 : str, optional
-        Checksum of the data the poses came from.
-
-    Raises
-    ------
-    InputError
-        Different numbers of poses, fewer than 3 tracked views.
-    DegenerateInputError
-        Rotations about one axis only, or pure translations.
-    """
-    from ..io.calibration_files import from_results
-    from ..solvers.bounds import hand_eye_bound
-    from ..solvers.handeye import solve_hand_eye
-    from ..solvers.handeye_model import PoseNoise
-
-    A, C = np.asarray(scope.T_tracker_tool, float), np.asarray(camera.T_tracker_tool, float)
-    if len(A) != len(C):
-        raise InputError(
-            f"{len(A)} scope poses but {len(C)} camera poses; hand-eye pairs them by order, so give one "
-            "of each per view"
-        )
-    ok = np.all(np.isfinite(A.reshape(len(A), -1)), axis=1) & np.all(
-        np.isfinite(C.reshape(len(C), -1)), axis=1
-    )
-    if ok.sum() < 3:
-        raise InputError(
-            f"{int(ok.sum())} views with both poses; hand-eye needs at least 3 (in practice 10-20)"
-        )
-    A, C, idx = A[ok], C[ok], np.flatnonzero(ok)
-    tn = PoseNoise(rot_sigma_rad=tracker_sigma[1], trans_sigma_mm=tracker_sigma[0])
-    cn = PoseNoise(rot_sigma_rad=camera_sigma[1], trans_sigma_mm=camera_sigma[0])
-    result = solve_hand_eye(A, C, method=method, tracker_noise=tn, camera_noise=cn, refine=False)
-    b = hand_eye_bound(A, result.T_scope_cam, result.T_tracker_grid, tracker_noise=tn, camera_noise=cn)
-    bound = {
-        "name": "Cramer-Rao bound of the recorded poses",
-        "tracker_sigma_mm_rad": list(map(float, tracker_sigma)),
-        "camera_sigma_mm_rad": list(map(float, camera_sigma)),
-        "rmse_T_scope_cam_rot_deg": b.X_rot_rmse_deg,
-        "rmse_T_scope_cam_trans_mm": b.X_trans_rmse_mm,
-    }
-    d = result.diagnostics
-    res = np.asarray(d.trans_residual_mm, float)
-    out = flag_outliers(res) | np.asarray(d.outlier_flags, bool)
-    extra = {
-        "procedure": "hand-eye",
-        "scope_tool": scope.tool,
-        "n_views": int(len(A)),
-        "n_outliers": int(out.sum()),
-        **dict(extra or {}),
-    }
-    record = from_results(result, bound=bound, extra=extra, data_sha256=data_sha256)
-    X = result.T_scope_cam
-    axes = (A @ X)[:, :3, 2]  # the optical axis in the tracker frame, per view
-    summary = (
-        ("views", f"{len(A)} of {len(ok)} ({scope.tool} poses paired by order with camera poses)"),
-        ("method", f"{result.method} (closed form)"),
-        ("T_scope_cam translation", "(" + ", ".join(f"{v:.2f}" for v in X[:3, 3]) + ") mm"),
-        (
-            "RMS consistency residual",
-            f"{np.sqrt(np.mean(res**2)):.3f} mm, {np.sqrt(np.mean(np.square(d.rot_residual_deg))):.3f} deg",
-        ),
-        (
-            "Cramer-Rao bound (these poses)",
-            f"{b.X_rot_rmse_deg:.3f} deg, {b.X_trans_rmse_mm:.3f} mm RMS for tracker noise "
-            f"{tracker_sigma[0]:g} mm / {tracker_sigma[1]:g} rad, camera {camera_sigma[0]:g} mm / "
-            f"{camera_sigma[1]:g} rad",
-        ),
-        ("motion", f"largest rotation {d.max_rotation_deg:.1f} deg, axis spread {d.axis_spread_deg:.1f} deg"),
-        (f"outliers (> {OUTLIER_FACTOR:g} x median residual)", f"{int(out.sum())} of {len(A)} views"),
-    )
-    names = [str(i) for i in range(len(ok))] if view_names is None else [str(v) for v in view_names]
-    labels = tuple(names[int(i)] for i in idx)
-    rows = tuple(
-        (lab, f"{r:.3f}", f"{a:.3f}", "outlier" if o else "")
-        for lab, r, a, o in zip(labels, res, d.rot_residual_deg, out, strict=True)
-    )
-    report = CalibrationReport(
-        title=f"Hand-eye calibration: {len(A)} views, {result.method}",
-        summary=summary,
-        view_labels=labels,
-        residuals=res,
-        residual_label="consistency residual (mm)",
-        outliers=out,
-        coverage_kind="direction",
-        coverage_points=tuple(cone_deg(axes)),
-        coverage_label="viewing direction about the mean (deg)",
-        columns=("view", "residual (mm)", "residual (deg)", "flag"),
-        rows=rows,
-    )
-    return CalibrationRun(record, result, report, bound)

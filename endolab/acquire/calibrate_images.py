@@ -3,8 +3,9 @@
 The pattern (chessboard or ChArUco) is detected in every image of a folder
 (:func:`endolab.acquire.calibrate.detect_folder`) and posed in the camera by PnP with a known camera
 calibration (:func:`endolab.solvers.pnp.solve_pnp`: OpenCV's IPPE, refined through the camera model).
-The views are paired by order with the scope's poses and handed to
-:func:`endolab.acquire.calibrate.calibrate_hand_eye_poses`. Nothing here writes a file.
+The views are paired by order with the scope's (and a tracked board's) poses and handed to
+:func:`endolab.acquire.calibrate_handeye.calibrate_hand_eye_poses`, in any of its set-ups. Nothing here
+writes a file.
 """
 
 from __future__ import annotations
@@ -106,52 +107,62 @@ def calibrate_hand_eye_images(
     folder,
     pattern,
     camera,
-    method: str = "tsai",
+    method: str | None = None,
     *,
-    tracker_sigma: tuple[float, float] = (0.25, 0.005),
-    camera_sigma: tuple[float, float] = (0.5, 0.005),
+    board=None,
+    setup: str = "moving-scope",
     progress: Progress | None = None,
+    **noise,
 ) -> CalibrationRun:
-    """Hand-eye calibration (AX = XB) from the scope's poses and a folder of its images of a pattern.
+    """Hand-eye calibration from the scope's (and board's) poses and a folder of its images of a pattern.
 
     Parameters
     ----------
     scope : endolab.io.calibration_inputs.ToolPoses
         ``T_tracker_scope`` per image (mm), in the images' natural name order.
     folder : str or pathlib.Path
-        The scope camera's images of a still chessboard or ChArUco board, one per scope pose.
+        The scope camera's images of a chessboard or ChArUco board, one per scope pose.
     pattern : Chessboard or CharucoBoard
     camera : endolab.camera.CameraModel
         The scope camera's calibration, for PnP.
-    method, tracker_sigma, camera_sigma
-        As :func:`endolab.acquire.calibrate.calibrate_hand_eye_poses`.
+    method, board, setup
+        As :func:`endolab.acquire.calibrate_handeye.calibrate_hand_eye_poses` (``board``:
+        ``T_tracker_gridmarker`` per image).
     progress : callable(i, n, name), optional
+    **noise
+        ``tracker_sigma``, ``camera_sigma``, ``still_tol``, passed to
+        :func:`~endolab.acquire.calibrate_handeye.calibrate_hand_eye_poses`.
 
     Returns
     -------
     CalibrationRun
-        ``T_scope_cam`` and ``T_tracker_grid``; the report adds each view's PnP RMS (px) and the images
-        that gave no pose. Views without a pose or a tracked scope are left out.
+        The set-up's transforms (``T_scope_cam`` and ``T_tracker_grid`` or ``T_gridmarker_grid``); the
+        report adds each view's PnP RMS (px) and the images that gave no pose. Views without a pose or
+        a tracked marker are left out.
 
     Raises
     ------
     InputError
-        A different number of images and scope poses; fewer than 3 views with both.
+        A different number of images and scope poses; fewer than 3 views with every pose; the errors
+        of :func:`~endolab.acquire.calibrate_handeye.calibrate_hand_eye_poses`.
     DetectionError
         The pattern posed in no image.
     DegenerateInputError
         Rotations about one axis only, or pure translations.
     """
     from ..io.calibration_inputs import ToolPoses, files_sha256
-    from .calibrate import calibrate_hand_eye_poses
+    from .calibrate_handeye import calibrate_hand_eye_poses, check_setup
 
+    method = check_setup(setup, method, board)  # before the images are read
     poses = pose_folder(folder, pattern, camera, progress=progress)
-    n, m = len(poses.files), len(scope.T_tracker_tool)
-    if n != m:
-        raise InputError(
-            f"{n} images in {folder} but {m} scope poses; the views are paired by order (images by name), "
-            "so give one scope pose per image"
-        )
+    n = len(poses.files)
+    for what, tool in (("scope", scope), ("board", board)):
+        m = n if tool is None else len(tool.T_tracker_tool)
+        if n != m:
+            raise InputError(
+                f"{n} images in {folder} but {m} {what} poses; the views are paired by order (images by "
+                f"name), so give one {what} pose per image"
+            )
     ok = np.isfinite(poses.rms_px)
     if not ok.any():
         raise DetectionError(
@@ -171,11 +182,12 @@ def calibrate_hand_eye_images(
         scope,
         camera_poses,
         method,
-        tracker_sigma=tracker_sigma,
-        camera_sigma=camera_sigma,
+        board=board,
+        setup=setup,
         view_names=names,
         extra=extra,
         data_sha256=files_sha256(poses.files),
+        **noise,
     )
     rms = poses.rms_px[ok]
     summary = (

@@ -2,8 +2,9 @@
 
 Procedures: ``camera`` (Zhang, from a folder of chessboard or ChArUco images), ``stereo`` (both
 cameras and ``T_right_left`` from pairs of images), ``pivot`` (a tracked tool's tip, from a recorded
-session or a pose file), ``hand-eye`` (AX = XB from scope poses and camera pose files, or a folder of
-images posed by PnP with a camera calibration) and ``invariant-point`` (paper 002's hand-eye from a
+session or a pose file), ``hand-eye`` (AX = XB moving the scope; with a tracked board AX = YB, or paper
+001's AX = BYC moving the board; from pose files, or a folder of images posed by PnP with a camera
+calibration) and ``invariant-point`` (paper 002's hand-eye from a
 fixed dot triangulated in the camera) and ``single-image`` (paper 000's single-image calibration from
 one image of a tilted pattern). The computation is :mod:`endolab.acquire.calibrate` and its
 ``calibrate_*`` siblings; the file is written through :mod:`endolab.io.calibration_files` (the format
@@ -18,6 +19,7 @@ from __future__ import annotations
 import argparse
 import re
 import sys
+import textwrap
 
 from ..errors import InputError
 
@@ -42,17 +44,35 @@ Cramer-Rao bound uses the tracker noise of --sigma-trans-mm and --sigma-rot-rad.
 """
 
 _HANDEYE_EXAMPLES = """examples:
+  # moving-scope (AX = XB, the default): the scope moves, the pattern stays still
   endolab calibrate hand-eye --scope-poses 'views/calib.tracking.*.4x4' \\
       --camera-poses 'views/calib.left.camera.*.4x4' --out handeye.json --report handeye.html
-  endolab calibrate hand-eye --scope-poses scope.csv --tool scope --camera-poses T_cam_grid/ --out he.json
-  endolab convert he.json T_scope_cam.tfm --transform T_scope_cam   # one transform, for 3D Slicer
-  endolab calibrate hand-eye --scope-poses scope.csv --images views/ --camera camera.json \
+  endolab calibrate hand-eye --scope-poses scope.csv --tool scope --images views/ --camera camera.json \\
       --charuco 5x7 --square-mm 40 --marker-mm 20 --dictionary DICT_6X6_250 --out he.json
-AX = XB with the scope moving and the pattern still. --scope-poses: T_tracker_scope per view (NDI .csv,
-.seq.mha, a folder of 4x4 files or a glob of them); --camera-poses: T_cam_grid per view (the pattern in
-the camera), paired by order; or --images: one image per scope pose (natural name order), the pattern
-detected and posed by PnP with --camera's calibration (a chessboard must show all its corners).
-Writes T_scope_cam (camera to scope marker) and T_tracker_grid.
+  # tracked-board (AX = YB): the scope moves, the tracked board stays still
+  endolab calibrate hand-eye --setup tracked-board --scope-poses poses.csv --tool scope \\
+      --board-poses poses.csv --board-tool board --camera-poses T_cam_grid/ --out he.json
+  # moving-board (AX = BYC, paper 001): the scope is clamped, the tracked board moves
+  endolab calibrate hand-eye --setup moving-board --scope-poses poses.csv --tool scope \\
+      --board-poses poses.csv --board-tool board --images views/ --camera camera.json \\
+      --charuco 5x7 --square-mm 40 --marker-mm 20 --dictionary DICT_6X6_250 --out he.json --report he.html
+  endolab convert he.json T_scope_cam.tfm --transform T_scope_cam   # one transform, for 3D Slicer
+Poses, paired by order: --scope-poses T_tracker_scope and --board-poses T_tracker_gridmarker (the board's
+marker) per view (NDI .csv, .seq.mha, a folder of 4x4 files or a glob of them; one .csv may hold both
+tools), and --camera-poses T_cam_grid (the pattern in the camera) per view, or --images: one image per
+view (natural name order), the pattern detected and posed by PnP with --camera's calibration (a
+chessboard must show all its corners). T_dst_src maps points in src to dst.
+  moving-scope   T_tracker_scope[i] T_scope_cam T_cam_grid[i] = T_tracker_grid (the pattern still);
+                 writes T_scope_cam (camera to scope marker) and T_tracker_grid
+  tracked-board  T_tracker_scope[i] T_scope_cam = T_tracker_grid T_grid_cam[i] (the board still); writes
+                 T_scope_cam, T_tracker_grid and T_gridmarker_grid (the pattern in the board marker,
+                 through the board's mean pose)
+  moving-board   T_tracker_scope[i] T_scope_cam = T_tracker_gridmarker[i] T_gridmarker_grid T_grid_cam[i]
+                 (paper 001's X, Y, C; the scope still); writes T_scope_cam and T_gridmarker_grid
+--method, by set-up (the default first):
+{methods}
+The still body may move by --still-tol-mm / --still-tol-deg (default: 6 sqrt(3) times the tracker noise
+--sigma-trans-mm / --sigma-rot-rad, 2.6 mm and 3.0 deg for the defaults).
 """
 
 _STEREO_EXAMPLES = """examples:
@@ -185,19 +205,25 @@ def _pivot(args) -> int:
 
 
 def _hand_eye(args) -> int:
-    from ..acquire.calibrate import calibrate_hand_eye_poses, load_tool_poses
+    from ..acquire.calibrate import load_tool_poses
+    from ..acquire.calibrate_handeye import calibrate_hand_eye_poses, check_setup
     from ..acquire.calibrate_images import calibrate_hand_eye_images
     from ..io.calibration_files import read_calibration
 
-    sigmas = {
+    given = None if args.board_poses is None else "board"
+    check_setup(args.setup, args.method, given)  # before any file is read
+    opts = {
+        "setup": args.setup,
         "tracker_sigma": (args.sigma_trans_mm, args.sigma_rot_rad),
         "camera_sigma": (args.camera_sigma_trans_mm, args.camera_sigma_rot_rad),
+        "still_tol": (args.still_tol_mm, args.still_tol_deg),
     }
     if args.images is None:
         _check_outputs(args)
         scope = load_tool_poses(poses=args.scope_poses, tool=args.tool)
         camera = load_tool_poses(poses=args.camera_poses)
-        run = calibrate_hand_eye_poses(scope, camera, args.method, **sigmas)
+        board = _board_poses(args)
+        run = calibrate_hand_eye_poses(scope, camera, args.method, board=board, **opts)
     else:
         if args.camera is None:
             raise InputError(
@@ -209,11 +235,27 @@ def _hand_eye(args) -> int:
         _check_outputs(args)
         cam = read_calibration(args.camera).camera()
         scope = load_tool_poses(poses=args.scope_poses, tool=args.tool)
+        board = _board_poses(args)
         run = calibrate_hand_eye_images(
-            scope, args.images, pattern, cam, args.method, progress=_progress(args, "posing"), **sigmas
+            scope,
+            args.images,
+            pattern,
+            cam,
+            args.method,
+            board=board,
+            progress=_progress(args, "posing"),
+            **opts,
         )
     _write(args, run)
     return 0
+
+
+def _board_poses(args):
+    from ..acquire.calibrate import load_tool_poses
+
+    if args.board_poses is None:
+        return None
+    return load_tool_poses(poses=args.board_poses, tool=args.board_tool, tool_option="--board-tool")
 
 
 def _stereo(args) -> int:
@@ -342,18 +384,37 @@ def _add_stereo(sub) -> None:
 
 
 def _add_hand_eye(sub) -> None:
-    from ..solvers.handeye import HAND_EYE_METHODS
+    from ..acquire.calibrate_handeye import DEFAULT_METHODS, HAND_EYE_SETUPS, SETUP_METHODS
 
+    methods = "\n".join(
+        textwrap.fill(
+            ", ".join(dict.fromkeys((DEFAULT_METHODS[k], *v))),
+            100,
+            initial_indent=f"  {k:<15}",
+            subsequent_indent=" " * 17,
+            break_on_hyphens=False,
+        )
+        for k, v in SETUP_METHODS.items()
+    )
     he = sub.add_parser(
         "hand-eye",
-        help="hand-eye calibration (AX = XB, moving the scope) from scope and camera pose files",
+        help="hand-eye calibration (AX = XB, AX = YB, AX = BYC) from pose files or images",
         description="Find T_scope_cam, the camera in the scope marker's frame, from the tracked scope's "
-        "poses and the pattern's pose in the camera at each view (Tsai & Lenz 1989 and the others).",
-        epilog=_HANDEYE_EXAMPLES,
+        "poses and the pattern's pose in the camera at each view: moving the scope (AX = XB, Tsai & Lenz "
+        "1989 and the others; AX = YB with a tracked board, Li et al. 2010) or moving a tracked board "
+        "(AX = BYC, paper 001).",
+        epilog=_HANDEYE_EXAMPLES.format(methods=methods),
         formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    he.add_argument(
+        "--setup", choices=HAND_EYE_SETUPS, default="moving-scope", help="what moved (moving-scope: AX = XB)"
     )
     he.add_argument("--scope-poses", required=True, metavar="PATH", help="T_tracker_scope per view")
     he.add_argument("--tool", metavar="NAME", help="the scope's tool name in --scope-poses, if several")
+    he.add_argument(
+        "--board-poses", metavar="PATH", help="tracked-board, moving-board: T_tracker_gridmarker per view"
+    )
+    he.add_argument("--board-tool", metavar="NAME", help="the board's tool name in --board-poses, if several")
     views = he.add_mutually_exclusive_group(required=True)
     views.add_argument("--camera-poses", metavar="PATH", help="T_cam_grid per view, same order")
     views.add_argument("--images", metavar="DIR", help="or: the scope's image per view (sorted by name)")
@@ -364,11 +425,15 @@ def _add_hand_eye(sub) -> None:
     he.add_argument("--square-mm", type=float, metavar="MM", help="--images: side of a square (mm)")
     he.add_argument("--marker-mm", type=float, metavar="MM", help="ChArUco: side of a marker (mm)")
     he.add_argument("--dictionary", default="DICT_4X4_1000", help="ChArUco: dictionary (DICT_4X4_1000)")
-    he.add_argument("--method", choices=HAND_EYE_METHODS, default="tsai", help="closed form (tsai)")
+    methods = tuple(dict.fromkeys(m for v in SETUP_METHODS.values() for m in v))
+    defaults = ", ".join(f"{m} ({k})" for k, m in DEFAULT_METHODS.items())
+    he.add_argument("--method", choices=methods, help=f"closed form of the set-up (default {defaults})")
     he.add_argument("--sigma-trans-mm", type=float, default=0.25, help="tracker noise for the bound (0.25)")
     he.add_argument("--sigma-rot-rad", type=float, default=0.005, help="tracker noise for the bound (0.005)")
     he.add_argument("--camera-sigma-trans-mm", type=float, default=0.5, help="camera pose noise (0.5)")
     he.add_argument("--camera-sigma-rot-rad", type=float, default=0.005, help="camera pose noise (0.005)")
+    he.add_argument("--still-tol-mm", type=float, metavar="MM", help="how far the still body may move")
+    he.add_argument("--still-tol-deg", type=float, metavar="DEG", help="how far the still body may turn")
     _outputs(he)
     he.set_defaults(func=_hand_eye)
 

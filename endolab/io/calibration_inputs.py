@@ -127,15 +127,15 @@ class ToolPoses:
     source: str
 
 
-def _pick_tool(tools: list[str], tool: str | None, path: Path) -> str:
+def _pick_tool(tools: list[str], tool: str | None, path: Path, option: str) -> str:
     if not tools:
         raise DataError(f"{path} holds no tracked tool; record the tool's poses first")
     if tool is None:
         if len(tools) == 1:
             return tools[0]
-        raise InputError(f"{path} holds {len(tools)} tools ({', '.join(tools)}); pick one with --tool NAME")
+        raise InputError(f"{path} holds {len(tools)} tools ({', '.join(tools)}); pick one with {option} NAME")
     if tool not in tools:
-        raise InputError(f"{path} has no tool {tool!r} (it has: {', '.join(tools)}); check --tool")
+        raise InputError(f"{path} has no tool {tool!r} (it has: {', '.join(tools)}); check {option}")
     return tool
 
 
@@ -168,7 +168,7 @@ def _read_folder(folder: Path, glob: str | None = None) -> ToolPoses:
     return ToolPoses(T, t, folder.name, (folder.name,), "folder")
 
 
-def _read_csv(path: Path, tool: str | None) -> ToolPoses:
+def _read_csv(path: Path, tool: str | None, option: str) -> ToolPoses:
     from .seqfile import read_ndi_csv
 
     try:
@@ -178,18 +178,18 @@ def _read_csv(path: Path, tool: str | None) -> ToolPoses:
             raise DataError(str(exc)) from None
         raise DataError(f"{path} is not a well-formed NDI-style CSV ({type(exc).__name__}: {exc})") from None
     tools = list(dict.fromkeys(t for f in frames for t in f.tools))
-    name = _pick_tool(tools, tool, path)
+    name = _pick_tool(tools, tool, path, option)
     rows = [f for f in frames if name in f.tools]
     T = np.stack([f.pose(name) for f in rows]) if rows else np.zeros((0, 4, 4))
     t = np.array([f.t_rx_ns for f in rows], float) * 1e-9
     return ToolPoses(T, t - (t[0] if len(t) else 0.0), name, tuple(tools), "ndi-csv")
 
 
-def _read_mha(path: Path, tool: str | None) -> ToolPoses:
+def _read_mha(path: Path, tool: str | None, option: str) -> ToolPoses:
     from .seqfile import read_seq_mha
 
     seq = read_seq_mha(path)
-    name = _pick_tool(sorted(seq.transforms), tool, path)
+    name = _pick_tool(sorted(seq.transforms), tool, path, option)
     return ToolPoses(
         np.asarray(seq.transforms[name], float),
         np.asarray(seq.t_s, float),
@@ -199,7 +199,7 @@ def _read_mha(path: Path, tool: str | None) -> ToolPoses:
     )
 
 
-def read_tool_poses(path, tool: str | None = None) -> ToolPoses:
+def read_tool_poses(path, tool: str | None = None, *, tool_option: str = "--tool") -> ToolPoses:
     """One tool's poses from a folder of 4x4 matrices, an NDI-style ``.csv`` or a PLUS ``.seq.mha``.
 
     Parameters
@@ -207,6 +207,8 @@ def read_tool_poses(path, tool: str | None = None) -> ToolPoses:
     path : str or pathlib.Path
     tool : str, optional
         The tool, where the file holds several; default the only one.
+    tool_option : str
+        The command-line option that names ``tool``, for the messages (``--board-tool`` for a board).
 
     Raises
     ------
@@ -226,9 +228,9 @@ def read_tool_poses(path, tool: str | None = None) -> ToolPoses:
         )
     name = path.name.lower()
     if name.endswith(".csv"):
-        return _read_csv(path, tool)
+        return _read_csv(path, tool, tool_option)
     if name.endswith(".mha"):
-        return _read_mha(path, tool)
+        return _read_mha(path, tool, tool_option)
     raise InputError(
         f"{path}: cannot read poses from a {path.suffix or 'suffix-less'} file; use an NDI-style .csv, a "
         "PLUS .seq.mha, or a folder of 4x4 matrix files"

@@ -243,10 +243,12 @@ class CalibrationRecord:
 def _result_parts(result) -> tuple[dict, dict, dict]:
     """``(camera fields, transforms, solver entry)`` of one solver result."""
     from ...se3 import from_R_t
+    from ...solvers.axbyc import AXBYCResult
     from ...solvers.camera_calib import CameraCalibration, StereoCalibration
     from ...solvers.handeye import HandEyeResult
     from ...solvers.invariant_point import InvariantPointResult
     from ...solvers.pivot import PivotResult
+    from ...solvers.robot_world import RobotWorldResult
     from ...solvers.sic import SingleImageCalibration
 
     kind = type(result).__name__
@@ -288,8 +290,9 @@ def _result_parts(result) -> tuple[dict, dict, dict]:
             "n_views": int(len(result.per_view_rms_px)),
         }
         return camera, {"T_right_left": result.T_right_left}, entry
-    if isinstance(result, HandEyeResult):
-        T = {"T_scope_cam": result.T_scope_cam, "T_tracker_grid": result.T_tracker_grid}
+    if isinstance(result, (HandEyeResult, RobotWorldResult, AXBYCResult)):
+        y_name = "T_gridmarker_grid" if isinstance(result, AXBYCResult) else "T_tracker_grid"
+        T = {"T_scope_cam": result.T_scope_cam, y_name: getattr(result, y_name)}
         d = result.diagnostics
         entry = {
             "result": kind,
@@ -322,7 +325,8 @@ def _result_parts(result) -> tuple[dict, dict, dict]:
         return {}, T, entry
     raise InputError(
         f"cannot make a calibration record from a {kind}; pass a CameraCalibration, StereoCalibration, "
-        "SingleImageCalibration, HandEyeResult, PivotResult or InvariantPointResult"
+        "SingleImageCalibration, HandEyeResult, RobotWorldResult, AXBYCResult, PivotResult or "
+        "InvariantPointResult"
     )
 
 
@@ -338,7 +342,8 @@ def from_results(
         with its ``camera_model`` (division, Kannala-Brandt or radtan) and ``T_cam_grid`` (the
         pattern's pose in the image); a stereo calibration the left
         camera as those, the right as ``K_right``, ``dist_right``, and ``T_right_left``; a hand-eye
-        result ``T_scope_cam`` and ``T_tracker_grid``; a pivot ``T_tool_tip`` and ``T_tracker_pivot``
+        or robot-world (AX = YB) result ``T_scope_cam`` and ``T_tracker_grid``; an AX = BYC result
+        ``T_scope_cam`` and ``T_gridmarker_grid``; a pivot ``T_tool_tip`` and ``T_tracker_pivot``
         (translations: the tip in the tool frame and the pivot in the tracker frame, as PLUS stores
         ``StylusTipToStylus``); an invariant point ``T_scope_cam`` and ``T_tracker_point``. A later
         result's transform of the same name replaces an earlier one's.

@@ -436,24 +436,32 @@ def test_a_camera_model_with_the_wrong_coefficients_is_refused(tmp_path):
         read_calibration(path)
 
 
+_FORMATS = [
+    ("cam.yml", None, "OpenCV FileStorage"),
+    ("cam.xml", "opencv", "OpenCV FileStorage"),
+    ("sks", None, "SciKit-Surgery"),
+    ("T_scope_cam.tfm", None, "ITK"),
+    ("plus.xml", "plus", "PLUS"),
+]
+
+
 @pytest.mark.parametrize(
-    "name, fmt, what",
+    "name, fmt, what, model",
     [
-        ("cam.yml", None, "OpenCV FileStorage"),
-        ("cam.xml", "opencv", "OpenCV FileStorage"),
-        ("sks", None, "SciKit-Surgery"),
-        ("T_scope_cam.tfm", None, "ITK"),
-        ("plus.xml", "plus", "PLUS"),
+        (*f, m)
+        for f in _FORMATS
+        for m in sorted(_MODEL_DIST)
+        if not (m == "kannala_brandt" and f[2] == "OpenCV FileStorage")  # cv2.fisheye's (test_opencv_fisheye)
     ],
 )
-@pytest.mark.parametrize("model", sorted(_MODEL_DIST))
-def test_other_formats_refuse_a_camera_that_is_not_radtan(tmp_path, name, fmt, what, model):
+def test_other_formats_refuse_a_camera_model_they_cannot_hold(tmp_path, name, fmt, what, model):
     rec = _record(camera_model=model, dist=_MODEL_DIST[model], transforms={"T_scope_cam": T_KNOWN})
     path = tmp_path / name
     with pytest.raises(InputError) as err:
         write_calibration(rec, path, fmt)
     msg = str(err.value)
     assert "\n" not in msg and f"({model})" in msg and what in msg and "write .json" in msg
+    assert (".yml (OpenCV" in msg) == (model == "kannala_brandt")  # the fisheye camera's other way out
     assert not path.exists() and list(tmp_path.iterdir()) == []
 
 

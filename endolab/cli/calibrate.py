@@ -107,8 +107,9 @@ Paper 000's single-image calibration: one image of a tilted plane pattern (20-50
 filling the image) gives a square-pixel camera, its radial distortion and the pattern's pose. div1 (the
 one-parameter division model) is always fitted; each other --model named (div2, kb: Kannala-Brandt,
 poly2: OpenCV's k1, k2) is kept when it lowers BIC by more than 10. The file holds the camera in its own
-model and T_cam_grid. Only endolab's .json holds a division or Kannala-Brandt camera; --model poly2 alone
-(with div1, which is always fitted) is the way to an OpenCV (.yml) file, when poly2 wins.
+model and T_cam_grid. Only endolab's .json holds a division camera; OpenCV's .yml holds radtan (poly2)
+and Kannala-Brandt (cv2.fisheye's K and D, marked fisheye_model: 1). --model poly2 or kb alone (with div1,
+which is always fitted) is the way to an OpenCV file, when that model wins.
 """
 
 

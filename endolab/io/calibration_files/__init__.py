@@ -44,6 +44,7 @@ __all__ = [
     "CalibrationRecord",
     "from_results",
     "FORMATS",
+    "FORMAT_MODELS",
     "detect_format",
     "read_calibration",
     "write_calibration",
@@ -214,14 +215,25 @@ _FORMAT_NAMES = {
 }
 
 
+#: The camera models each format holds (endolab's JSON: every one of ``CAMERA_MODELS``).
+FORMAT_MODELS = {
+    "opencv": ("radtan", "kannala_brandt"),
+    "sksurgery": ("radtan",),
+    "itk": ("radtan",),
+    "plus": ("radtan",),
+}
+
+
 def _check_camera_model(record: CalibrationRecord, path: Path, fmt: str) -> None:
-    """Refuse a camera that is not radtan in a format that would keep it as (or drop it from) radtan."""
-    if fmt == "endolab" or record.K is None or record.camera_model == "radtan":
+    """Refuse a camera model a format would keep as (or drop from) another model."""
+    if fmt == "endolab" or record.K is None or record.camera_model in FORMAT_MODELS[fmt]:
         return
+    kb = record.camera_model == "kannala_brandt"
+    fisheye = " or .yml (OpenCV FileStorage as cv2.fisheye's K, D)" if kb else ""
     raise InputError(
         f"{path}: this calibration holds {describe_camera_model(record.camera_model)}, which "
-        f"{_FORMAT_NAMES[fmt]} cannot store; write .json (endolab's format keeps every camera model), or "
-        "calibrate with --model poly2 for OpenCV's radtan"
+        f"{_FORMAT_NAMES[fmt]} cannot store; write .json (endolab's format keeps every camera model)"
+        f"{fisheye}, or calibrate with --model poly2 for OpenCV's radtan"
     )
 
 
@@ -235,16 +247,17 @@ def write_calibration(
     PLUS files keep no solver residuals except OpenCV's ``avg_reprojection_error`` and endolab's
     ``endolab_provenance`` string); endolab's JSON keeps everything.
 
-    Only endolab's JSON holds a camera model other than radtan (``record.camera_model``); the other
-    formats refuse such a record (before anything is written) rather than store its coefficients as
-    OpenCV's or drop the camera silently.
+    Only endolab's JSON holds every camera model (``record.camera_model``); OpenCV FileStorage holds
+    radtan and Kannala-Brandt (``fisheye_model: 1``, :mod:`.opencv_fs`), the others radtan only
+    (:data:`FORMAT_MODELS`). A format refuses a model it cannot hold (before anything is written)
+    rather than store its coefficients as another model's or drop the camera silently.
 
     Raises
     ------
     InputError
         Unknown or ambiguous format, wrong suffix, nothing the format can hold, several transforms
-        for a one-transform format without ``transform``, or a camera that is not radtan for a
-        format other than endolab's.
+        for a one-transform format without ``transform``, or a camera model the format does not
+        hold.
     """
     if not isinstance(record, CalibrationRecord):
         raise InputError(f"record must be a CalibrationRecord; got {type(record).__name__}")

@@ -11,6 +11,21 @@ keys of OpenCV's ``stereo_calib`` sample: ``M1``, ``D1`` (left), ``M2``, ``D2`` 
 ``D2``. The text is made and parsed by ``cv2.FileStorage`` itself (in
 memory), so OpenCV reads what endolab writes. OpenCV 5 writes ``%YAML 1.2``; OpenCV 4 writes and reads
 ``%YAML:1.0``.
+
+Fisheye (Kannala-Brandt) cameras
+--------------------------------
+A ``kannala_brandt`` camera is ``cv2.fisheye``'s model: ``camera_matrix`` is its ``K`` and
+``distortion_coefficients`` its ``D = (k1, k2, k3, k4)``, marked by ``fisheye_model: 1``, the key
+OpenCV's own calibration sample writes (``samples/cpp/tutorial_code/calib3d/camera_calibration/
+camera_calibration.cpp``, ``saveCameraParams``: ``fs << "fisheye_model" << s.useFisheye``; its copies
+are the most common fisheye files of this layout). A skew is kept in ``camera_matrix[0, 1]``, as
+``cv2.fisheye.calibrate`` returns it (``alpha fx``); ``cv2.fisheye.projectPoints`` takes it as
+``alpha = K[0, 1] / K[0, 0]``. A radtan camera is written without the key (``fisheye_model: 0`` and
+no key both read as radtan). The reader also knows the other markings found in the field's
+FileStorage files: ``distortion_model`` (ROS's words written into FileStorage: ``fisheye`` or
+``equidistant`` for Kannala-Brandt, ``plumb_bob``, ``rational_polynomial`` or ``radtan`` for radtan)
+and ``distortion_type`` (OKVIS's ``equidistant``, ``radialtangential``); an unknown model word, or
+markings that disagree, are refused rather than read as radtan.
 """
 
 from __future__ import annotations
@@ -24,10 +39,30 @@ import numpy as np
 from ...errors import DataError, InputError
 from .record import CalibrationRecord
 
-__all__ = ["EXTENSIONS", "dumps", "loads", "is_opencv_json"]
+__all__ = ["EXTENSIONS", "MODEL_WORDS", "dumps", "loads", "is_opencv_json"]
 
 EXTENSIONS = (".yml", ".yaml", ".xml", ".json")
-_KNOWN = {"image_width", "image_height", "camera_matrix", "distortion_coefficients", "endolab_provenance"}
+_MODEL_KEYS = ("fisheye_model", "distortion_model", "distortion_type")
+_KNOWN = {
+    "image_width",
+    "image_height",
+    "camera_matrix",
+    "distortion_coefficients",
+    "endolab_provenance",
+    *_MODEL_KEYS,
+}
+#: The words of ``distortion_model`` / ``distortion_type`` (lower case) and the model each names.
+MODEL_WORDS = {
+    "fisheye": "kannala_brandt",
+    "equidistant": "kannala_brandt",
+    "kannala_brandt": "kannala_brandt",
+    "kannala-brandt": "kannala_brandt",
+    "plumb_bob": "radtan",
+    "rational_polynomial": "radtan",
+    "radtan": "radtan",
+    "radialtangential": "radtan",
+    "radial-tangential": "radtan",
+}
 _STEREO = {"M1", "D1", "M2", "D2", "R", "T"}
 
 
@@ -58,6 +93,8 @@ def dumps(record: CalibrationRecord, suffix: str) -> str:
         dist = np.zeros(0) if record.dist is None else record.dist
         if dist.size:
             fs.write("distortion_coefficients", np.array(dist).reshape(1, -1))
+        if record.camera_model == "kannala_brandt":
+            fs.write("fisheye_model", 1)  # OpenCV's calibration sample: cv2.fisheye's K and D
     rms = [s.get("rms_px") for s in record.provenance.get("solvers", []) if isinstance(s, dict)]
     rms = [r for r in rms if isinstance(r, (int, float))]
     if rms:
@@ -123,6 +160,31 @@ def _scalar(node):
     return None
 
 
+def _camera_model(fs, keys: list, path: Path) -> str:
+    """The camera model the file's markings name (:data:`MODEL_WORDS`, ``fisheye_model``); radtan if none."""
+    named = {}
+    for key in _MODEL_KEYS:
+        if key not in keys:
+            continue
+        node = fs.getNode(key)
+        if key == "fisheye_model":
+            if not (node.isInt() or node.isReal()):
+                raise DataError(f"{path}: fisheye_model must be 0 or 1 (OpenCV's calibration sample)")
+            named[key] = "kannala_brandt" if node.real() != 0 else "radtan"
+            continue
+        word = node.string().strip().lower() if node.isString() else None
+        if word not in MODEL_WORDS:
+            raise DataError(
+                f"{path}: {key} {word or _scalar(node)!r} is no camera model endolab reads (it reads "
+                f"{', '.join(sorted(MODEL_WORDS))}); convert the camera to radtan or Kannala-Brandt first"
+            )
+        named[key] = MODEL_WORDS[word]
+    if len(set(named.values())) > 1:
+        said = ", ".join(f"{k} says {v}" for k, v in named.items())
+        raise DataError(f"{path}: its camera model markings disagree ({said}); keep the one that is right")
+    return next(iter(named.values()), "radtan")
+
+
 def loads(text: str, path: Path) -> CalibrationRecord:
     """Parse FileStorage text from ``path``; it must hold a ``camera_matrix`` or ``T_dst_src`` matrices."""
     fs = _open(text, path)
@@ -136,6 +198,7 @@ def loads(text: str, path: Path) -> CalibrationRecord:
             )
         K = _matrix(fs, "camera_matrix", path) if "camera_matrix" in keys else None
         dist = _matrix(fs, "distortion_coefficients", path) if "distortion_coefficients" in keys else None
+        model = _camera_model(fs, keys, path)
         size = None
         if "image_width" in keys and "image_height" in keys:
             size = (int(fs.getNode("image_width").real()), int(fs.getNode("image_height").real()))
@@ -162,6 +225,7 @@ def loads(text: str, path: Path) -> CalibrationRecord:
             provenance=provenance,
             K_right=K_right,
             dist_right=dist_right,
+            camera_model=model,
         )
     except InputError as exc:
         raise DataError(f"{path}: {exc}") from None

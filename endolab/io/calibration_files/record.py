@@ -150,8 +150,8 @@ class CalibrationRecord:
         ``solvers`` (each with its method and residual RMS), ``bound`` and ``data_sha256``.
     camera_model : str
         The camera's distortion model, one of :data:`CAMERA_MODELS` (:data:`endolab.camera.MODELS`);
-        ``"radtan"`` by default. Only endolab's JSON holds a model other than radtan; a stereo pair
-        must be radtan.
+        ``"radtan"`` by default. endolab's JSON holds every model, OpenCV FileStorage radtan and
+        kannala_brandt (``cv2.fisheye``), the other formats radtan only; a stereo pair must be radtan.
     """
 
     K: np.ndarray | None = None

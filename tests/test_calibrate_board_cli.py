@@ -329,3 +329,31 @@ def test_a_csv_of_several_tools_asks_for_the_board_tool(files, tmp_path, capsys)
     one_error_line(capsys, "holds 3 tools (scope, ref, board); pick one with --board-tool NAME")
     assert _run(tmp_path, csv, "tracked-board", "--tool", "scope", "--board-tool", "plate") == EXIT["input"]
     one_error_line(capsys, "no tool 'plate'", "check --board-tool")
+
+
+@pytest.mark.parametrize("setup", ["tracked-board", "moving-board"])
+def test_a_corrupted_view_is_flagged_as_the_outlier(setup):
+    """One camera pose turned by 3 deg (a glitch): the report flags that view and no other."""
+    from endolab.acquire.calibrate_handeye import calibrate_hand_eye_poses
+    from endolab.io.calibration_inputs import ToolPoses
+
+    acq = simulate(setup, 12, 41)
+    C = acq.C_meas.copy()
+    C[5] = C[5] @ se3.from_R_t(se3.exp_so3(np.radians([3.0, 0.0, 0.0])), np.zeros(3))
+
+    def poses(T, name):
+        return ToolPoses(T, np.arange(len(T), dtype=float), name, (name,), "test")
+
+    run = calibrate_hand_eye_poses(
+        poses(acq.A_meas, "scope"), poses(C, "camera"), board=poses(acq.B_meas, "board"), setup=setup
+    )
+    rep = run.report
+    assert np.flatnonzero(rep.outliers).tolist() == [5] and rep.rows[5][-1] == "outlier"
+    rot_deg = [float(r[2]) for r in rep.rows]  # its consistency residual in rotation is the largest
+    assert np.argmax(rot_deg) == 5 and run.record.provenance["n_outliers"] == 1
+    assert len(rep.coverage_points) == 12 and rep.columns == (
+        "view",
+        "residual (mm)",
+        "residual (deg)",
+        "flag",
+    )

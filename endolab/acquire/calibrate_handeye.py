@@ -42,6 +42,11 @@ import numpy as np
 
 from .. import se3
 from ..errors import InputError
+from ..solvers.axbyc import AXBYC_METHODS, solve_axbyc
+from ..solvers.bounds import axbyc_bound, hand_eye_bound, robot_world_bound
+from ..solvers.handeye import HAND_EYE_METHODS, solve_hand_eye
+from ..solvers.handeye_model import PoseNoise
+from ..solvers.robot_world import ROBOT_WORLD_METHODS, solve_robot_world
 from .calibrate import OUTLIER_FACTOR, CalibrationReport, CalibrationRun, cone_deg, flag_outliers
 
 __all__ = [
@@ -63,23 +68,15 @@ _STILL_SIGMAS = 6.0  # the still-body tolerance, in units of the tracker's 3-D n
 _MIN_VIEWS = 3
 
 
-def _setup_methods() -> dict:
-    from ..solvers.axbyc import AXBYC_METHODS
-    from ..solvers.handeye import HAND_EYE_METHODS
-    from ..solvers.robot_world import ROBOT_WORLD_METHODS
-
-    return {
-        "moving-scope": HAND_EYE_METHODS,
-        "tracked-board": ROBOT_WORLD_METHODS,
-        "moving-board": AXBYC_METHODS,
-    }
-
-
 #: The closed forms each set-up takes: the solvers' own method names.
-SETUP_METHODS = _setup_methods()
+SETUP_METHODS = {
+    "moving-scope": HAND_EYE_METHODS,
+    "tracked-board": ROBOT_WORLD_METHODS,
+    "moving-board": AXBYC_METHODS,
+}
 
 
-def check_setup(setup: str, method: str | None, board) -> str:
+def check_setup(setup: str, method: str | None, has_board: bool) -> str:
     """Check a set-up, its method and whether board poses are given, before any work.
 
     Parameters
@@ -88,9 +85,9 @@ def check_setup(setup: str, method: str | None, board) -> str:
         One of :data:`HAND_EYE_SETUPS`.
     method : str or None
         A method of :data:`SETUP_METHODS` ``[setup]``; None for the set-up's default.
-    board : ToolPoses or None
-        The board marker's poses: required by ``tracked-board`` and ``moving-board``, refused by
-        ``moving-scope`` (a board given there is a forgotten ``--setup``).
+    has_board : bool
+        Whether the board marker's poses are given: required by ``tracked-board`` and
+        ``moving-board``, refused by ``moving-scope`` (a board given there is a forgotten ``--setup``).
 
     Returns
     -------
@@ -104,12 +101,12 @@ def check_setup(setup: str, method: str | None, board) -> str:
     """
     if setup not in HAND_EYE_SETUPS:
         raise InputError(f"--setup must be one of {', '.join(HAND_EYE_SETUPS)}; got {setup!r}")
-    if setup == "moving-scope" and board is not None:
+    if setup == "moving-scope" and has_board:
         raise InputError(
             "board poses were given but --setup is moving-scope (AX = XB, the pattern untracked); pass "
             "--setup tracked-board (the board still) or moving-board (the board moved), or drop them"
         )
-    if setup != "moving-scope" and board is None:
+    if setup != "moving-scope" and not has_board:
         raise InputError(
             f"--setup {setup} ({_EQUATION[setup]}) needs the board marker's poses: --board-poses PATH "
             "(T_tracker_gridmarker per view, in the order of the other poses)"
@@ -185,7 +182,8 @@ def _paired(scope, camera, board):
         names = ("scope", "camera", "board")
         have = [f"{c} {n} poses" for c, n in zip(counts, names, strict=False)]
         raise InputError(
-            f"{', '.join(have[:-1])} but {have[-1]}; hand-eye pairs them by order, so give one of each per view"
+            f"{', '.join(have[:-1])} but {have[-1]}; hand-eye pairs them by order, so give one of each "
+            "per view"
         )
     n = counts[0]
     ok = np.ones(n, bool)
@@ -201,33 +199,18 @@ def _paired(scope, camera, board):
 
 
 def _solve(setup: str, method: str, A, C, B, tn, cn):
-    """``(result, transforms, bound, Y name)`` of one set-up's closed form and its Cramér-Rao bound."""
-    from ..solvers.axbyc import solve_axbyc
-    from ..solvers.bounds import axbyc_bound, hand_eye_bound, robot_world_bound
-    from ..solvers.handeye import solve_hand_eye
-    from ..solvers.robot_world import solve_robot_world
-
+    """``(result, bound)``: one set-up's closed form and its Cramér-Rao bound at the estimate."""
     noise = {"tracker_noise": tn, "camera_noise": cn, "refine": False}
     if setup == "moving-board":
         r = solve_axbyc(A, B, C, method=method, gridmarker_noise=tn, **noise)
-        b = axbyc_bound(A, B, r.T_scope_cam, r.T_gridmarker_grid, tracker_noise=tn, camera_noise=cn)
-        return (
-            r,
-            {"T_scope_cam": r.T_scope_cam, "T_gridmarker_grid": r.T_gridmarker_grid},
-            b,
-            "T_gridmarker_grid",
-        )
+        return r, axbyc_bound(A, B, r.T_scope_cam, r.T_gridmarker_grid, tracker_noise=tn, camera_noise=cn)
     solve, bound = (
         (solve_hand_eye, hand_eye_bound)
         if setup == "moving-scope"
         else (solve_robot_world, robot_world_bound)
     )
     r = solve(A, C, method=method, **noise)
-    b = bound(A, r.T_scope_cam, r.T_tracker_grid, tracker_noise=tn, camera_noise=cn)
-    T = {"T_scope_cam": r.T_scope_cam, "T_tracker_grid": r.T_tracker_grid}
-    if setup == "tracked-board":  # the still board's marker: the pattern in its frame
-        T["T_gridmarker_grid"] = se3.inv(se3.average_transforms(B)) @ r.T_tracker_grid
-    return r, T, b, "T_tracker_grid"
+    return r, bound(A, r.T_scope_cam, r.T_tracker_grid, tracker_noise=tn, camera_noise=cn)
 
 
 def calibrate_hand_eye_poses(
@@ -290,9 +273,8 @@ def calibrate_hand_eye_poses(
         The moving body's rotations are about one axis only, or pure translations.
     """
     from ..io.calibration_files import from_results
-    from ..solvers.handeye_model import PoseNoise
 
-    method = check_setup(setup, method, board)
+    method = check_setup(setup, method, board is not None)
     A, C, B, idx, n = _paired(scope, camera, board)
     still = None
     if setup != "moving-scope":
@@ -301,7 +283,8 @@ def calibrate_hand_eye_poses(
         )
     tn = PoseNoise(rot_sigma_rad=tracker_sigma[1], trans_sigma_mm=tracker_sigma[0])
     cn = PoseNoise(rot_sigma_rad=camera_sigma[1], trans_sigma_mm=camera_sigma[0])
-    result, transforms, b, y_name = _solve(setup, method, A, C, B, tn, cn)
+    result, b = _solve(setup, method, A, C, B, tn, cn)
+    y_name = "T_gridmarker_grid" if setup == "moving-board" else "T_tracker_grid"
     bound = {
         "name": "Cramer-Rao bound of the recorded poses",
         "tracker_sigma_mm_rad": list(map(float, tracker_sigma)),
@@ -325,7 +308,11 @@ def calibrate_hand_eye_poses(
         **dict(extra or {}),
     }
     record = from_results(result, bound=bound, extra=provenance, data_sha256=data_sha256)
-    record = dataclasses.replace(record, transforms={**record.transforms, **transforms})
+    if setup == "tracked-board":  # the still board's marker: the pattern in its frame
+        T_gridmarker_grid = se3.inv(se3.average_transforms(B)) @ result.T_tracker_grid
+        record = dataclasses.replace(
+            record, transforms={**record.transforms, "T_gridmarker_grid": T_gridmarker_grid}
+        )
     names = [str(i) for i in range(n)] if view_names is None else [str(v) for v in view_names]
     labels = tuple(names[int(i)] for i in idx)
     views = _Views(labels, res, np.asarray(d.rot_residual_deg, float), out, C)

@@ -153,7 +153,7 @@ def calibrate_hand_eye_images(
     from ..io.calibration_inputs import ToolPoses, files_sha256
     from .calibrate_handeye import calibrate_hand_eye_poses, check_setup
 
-    method = check_setup(setup, method, board)  # before the images are read
+    method = check_setup(setup, method, board is not None)  # before the images are read
     poses = pose_folder(folder, pattern, camera, progress=progress)
     n = len(poses.files)
     for what, tool in (("scope", scope), ("board", board)):

@@ -211,8 +211,7 @@ def _hand_eye(args) -> int:
     from ..acquire.calibrate_images import calibrate_hand_eye_images
     from ..io.calibration_files import read_calibration
 
-    given = None if args.board_poses is None else "board"
-    check_setup(args.setup, args.method, given)  # before any file is read
+    check_setup(args.setup, args.method, args.board_poses is not None)  # before any file is read
     opts = {
         "setup": args.setup,
         "tracker_sigma": (args.sigma_trans_mm, args.sigma_rot_rad),

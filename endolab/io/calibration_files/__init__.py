@@ -45,6 +45,7 @@ __all__ = [
     "CalibrationRecord",
     "from_results",
     "FORMATS",
+    "FORMAT_MODELS",
     "detect_format",
     "read_calibration",
     "write_calibration",
@@ -216,6 +217,14 @@ _FORMAT_NAMES = {
 }
 
 
+#: The camera models each format holds when it holds a camera (endolab's JSON: every one of
+#: ``CAMERA_MODELS``); ITK files, PLUS configurations and a single 4x4 ``.txt`` hold no camera.
+FORMAT_MODELS = {
+    "opencv": ("radtan", "kannala_brandt"),
+    "sksurgery": ("radtan",),
+}
+
+
 def _holds_camera(path: Path, fmt: str) -> bool:
     """Whether ``fmt`` at ``path`` stores a camera (ITK files, PLUS configurations and a single 4x4
     ``.txt`` hold transforms only)."""
@@ -223,15 +232,17 @@ def _holds_camera(path: Path, fmt: str) -> bool:
 
 
 def _check_camera_model(record: CalibrationRecord, path: Path, fmt: str) -> None:
-    """Refuse a camera that is not radtan in a format that would store it as radtan."""
+    """Refuse a camera model a format would store as another model's."""
     if fmt == "endolab" or not _holds_camera(path, fmt) or record.K is None:
         return
-    if record.camera_model == "radtan":
+    if record.camera_model in FORMAT_MODELS[fmt]:
         return
+    kb = record.camera_model == "kannala_brandt"
+    fisheye = " or .yml (OpenCV FileStorage as cv2.fisheye's K, D)" if kb else ""
     raise InputError(
         f"{path}: this calibration holds {describe_camera_model(record.camera_model)}, which "
-        f"{_FORMAT_NAMES[fmt]} cannot store; write .json (endolab's format keeps every camera model), or "
-        "calibrate with --model poly2 for OpenCV's radtan"
+        f"{_FORMAT_NAMES[fmt]} cannot store; write .json (endolab's format keeps every camera model)"
+        f"{fisheye}, or calibrate with --model poly2 for OpenCV's radtan"
     )
 
 
@@ -273,17 +284,18 @@ def write_calibration(
     PLUS files keep no solver residuals except OpenCV's ``avg_reprojection_error`` and endolab's
     ``endolab_provenance`` string); endolab's JSON keeps everything.
 
-    Only endolab's JSON holds a camera model other than radtan (``record.camera_model``); OpenCV files
-    and SciKit-Surgery folders refuse such a record (before anything is written) rather than store its
-    coefficients as OpenCV's. ITK files, PLUS configurations and a single 4x4 ``.txt`` hold transforms
-    only and leave any camera out (:func:`not_kept` says so).
+    Only endolab's JSON holds every camera model (``record.camera_model``); OpenCV FileStorage holds
+    radtan and Kannala-Brandt (``fisheye_model: 1``, :mod:`.opencv_fs`), a SciKit-Surgery folder radtan
+    only (:data:`FORMAT_MODELS`). These refuse a model they cannot hold (before anything is written)
+    rather than store its coefficients as another model's. ITK files, PLUS configurations and a single
+    4x4 ``.txt`` hold transforms only and leave any camera out (:func:`not_kept` says so).
 
     Raises
     ------
     InputError
         Unknown or ambiguous format, wrong suffix, nothing the format can hold, several transforms
-        for a one-transform format without ``transform``, or a camera that is not radtan for OpenCV
-        or a SciKit-Surgery folder.
+        for a one-transform format without ``transform``, or a camera model the format does not
+        hold.
     """
     if not isinstance(record, CalibrationRecord):
         raise InputError(f"record must be a CalibrationRecord; got {type(record).__name__}")

@@ -251,20 +251,23 @@ def test_pivot_bad_inputs_are_one_line_with_their_status_and_leave_nothing(tmp_p
 # ---- hand-eye --------------------------------------------------------------------------------------
 
 
-def test_hand_eye_from_pose_files_matches_opencv_tsai(tmp_path, capsys):
+@pytest.mark.parametrize(
+    "method, opencv", [(None, cv2.CALIB_HAND_EYE_PARK), ("tsai", cv2.CALIB_HAND_EYE_TSAI)]
+)
+def test_hand_eye_from_pose_files_matches_opencv(tmp_path, capsys, method, opencv):
+    """The default (Park & Martin) and Tsai against OpenCV's same method on NifTK's real views."""
     from endolab.io.datasets import load_niftk_handeye
 
     d = data_dir() / "mphy0026_niftk_handeye" / "2018.03.14_15-04-12-628"
     out = tmp_path / "he.json"
     argv = ["calibrate", "hand-eye", "--scope-poses", str(d / "calib.tracking.*.4x4")]
     argv += ["--camera-poses", str(d / "calib.left.camera.*.4x4"), "--out", str(out), "--quiet"]
+    argv += [] if method is None else ["--method", method]
     assert main(argv) == 0, capsys.readouterr().err
     assert "Cramer-Rao bound" in capsys.readouterr().out
     data = load_niftk_handeye(0)
     A, C = data.T_tracker_scope, data.T_cam_grid
-    R, t = cv2.calibrateHandEye(
-        A[:, :3, :3], A[:, :3, 3], C[:, :3, :3], C[:, :3, 3], method=cv2.CALIB_HAND_EYE_TSAI
-    )
+    R, t = cv2.calibrateHandEye(A[:, :3, :3], A[:, :3, 3], C[:, :3, :3], C[:, :3, 3], method=opencv)
     X = read_calibration(out).transforms["T_scope_cam"]
     assert se3.rot_err_deg(X, se3.from_R_t(R, t.ravel(), check=False)) < 0.05
     np.testing.assert_allclose(X[:3, 3], t.ravel(), atol=0.5)

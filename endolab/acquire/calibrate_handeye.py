@@ -63,7 +63,7 @@ HAND_EYE_SETUPS = ("moving-scope", "tracked-board", "moving-board")
 _EQUATION = {"moving-scope": "AX = XB", "tracked-board": "AX = YB", "moving-board": "AX = BYC"}
 #: The default closed form of each set-up: Tsai (moving-scope, as before the set-ups existed) and the
 #: solvers' own defaults.
-DEFAULT_METHODS = {"moving-scope": "tsai", "tracked-board": "kronecker", "moving-board": "rotation-first"}
+DEFAULT_METHODS = {"moving-scope": "park", "tracked-board": "kronecker", "moving-board": "rotation-first"}
 _STILL_SIGMAS = 6.0  # the still-body tolerance, in units of the tracker's 3-D noise RMS
 _MIN_VIEWS = 3
 

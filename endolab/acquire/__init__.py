@@ -7,6 +7,9 @@ ReplayTrackerSource(session, mode="asfast"|"realtime", speed=1.0),
 recorded_frames(session, dev) -> {seq: frame}
 VideoSource, VideoFrame, CaptureVideoSource(index|file|url), SimulatedVideoSource(render, fps),
 ReplayVideoSource(session, cam)
+PlusFileTrackerSource(path, names={"ProbeToReference": "scope"}), PlusFileVideoSource(path): a PLUS
+sequence file (.seq.mha, .seq.nrrd ...) replayed; export_session_plus(session, path, cam=...) and
+session_from_plus_file(path, root) convert losslessly (images: the session's JPEG)
 SplitVideoSource(inner, "side-by-side"|"top-bottom"), StereoVideoSource(left, right): stereo video
 record_session(root, tracker, video=None, duration_s=..., progress=...) -> Path
 measure_alignment(session) -> AlignmentReport (per-stream rate/jitter, nearest-frame offsets)
@@ -22,6 +25,12 @@ from .align import (
     export_session_seq_mha,
     measure_alignment,
     nearest_offsets,
+)
+from .plus_files import (
+    PlusFileTrackerSource,
+    PlusFileVideoSource,
+    export_session_plus,
+    session_from_plus_file,
 )
 from .record import RecordingSummary, record_session
 from .sources import (
@@ -45,6 +54,10 @@ __all__ = [
     "CaptureVideoSource",
     "SimulatedVideoSource",
     "ReplayVideoSource",
+    "PlusFileTrackerSource",
+    "PlusFileVideoSource",
+    "export_session_plus",
+    "session_from_plus_file",
     "SplitVideoSource",
     "StereoVideoSource",
     "split_frame",

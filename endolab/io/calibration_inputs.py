@@ -7,7 +7,11 @@ natural name order (``img2`` before ``img10``). Poses of one tool, mm, ``T_track
   ``*.txt``/``*.4x4`` file, as ``data/mphy0026_pivot`` ships), in natural name order; or those of
   its files a glob pattern names (``folder/calib.tracking.*.4x4``);
 * an NDI-style CSV (:func:`endolab.io.seqfile.read_ndi_csv`);
-* a PLUS sequence file ``.seq.mha`` (:func:`endolab.io.seqfile.read_seq_mha`).
+* a PLUS sequence file (``.seq.mha``, ``.igs.mha``, ``.mhd``, ``.seq.nrrd``, ``.nhdr``:
+  :func:`endolab.io.seqfile.read_plus_sequence`): any ``<X>To<Y>Transform``, named in full
+  (``ProbeToReference``) or by its ``X`` alone where unique (``Probe``, any case); the poses are then
+  ``T_<y>_<x>`` (PLUS's ``ProbeToReference`` is ``T_reference_probe``: ``frame`` is ``Reference``),
+  NaN where the status is not OK, one per frame that has the transform.
 
 Points (a point per frame, e.g. the invariant dot triangulated in the camera, mm): a ``.csv`` or
 ``.txt`` of three numbers a row (comma or whitespace separated; a header line of names and empty
@@ -117,7 +121,10 @@ class ToolPoses:
     tools : tuple of str
         Every tool the file holds.
     source : str
-        What was read (``"folder"``, ``"ndi-csv"``, ``"seq-mha"``).
+        What was read (``"folder"``, ``"ndi-csv"``, ``"seq-mha"``, ``"seq-nrrd"``).
+    frame : str
+        The frame the poses are in: ``"tracker"``, or a PLUS file's ``Y`` (``"Reference"``), so
+        ``T_tracker_tool`` is then ``T_reference_tool``.
     """
 
     T_tracker_tool: np.ndarray
@@ -125,6 +132,7 @@ class ToolPoses:
     tool: str
     tools: tuple
     source: str
+    frame: str = "tracker"
 
 
 def _pick_tool(tools: list[str], tool: str | None, path: Path) -> str:
@@ -185,28 +193,38 @@ def _read_csv(path: Path, tool: str | None) -> ToolPoses:
     return ToolPoses(T, t - (t[0] if len(t) else 0.0), name, tuple(tools), "ndi-csv")
 
 
-def _read_mha(path: Path, tool: str | None) -> ToolPoses:
-    from .seqfile import read_seq_mha
+def _read_plus(path: Path, tool: str | None) -> ToolPoses:
+    from .seqfile import read_plus_sequence, split_transform_name
 
-    seq = read_seq_mha(path)
-    name = _pick_tool(sorted(seq.transforms), tool, path)
+    seq = read_plus_sequence(path, images=False)
+    names = list(seq.transforms)
+    if tool is None:
+        name = _pick_tool(names, None, path)
+    else:
+        if not names:
+            _pick_tool(names, tool, path)
+        name = seq.resolve(tool)
+    x, y = split_transform_name(name)
+    rows = seq.status[name] != ""
     return ToolPoses(
-        np.asarray(seq.transforms[name], float),
-        np.asarray(seq.t_s, float),
-        name,
-        tuple(sorted(seq.transforms)),
-        "seq-mha",
+        seq.pose(name)[rows],  # PLUS's <X>To<Y>Transform maps X coordinates to Y: T_y_x
+        seq.t_s[rows],
+        x,
+        tuple(names),
+        "seq-nrrd" if seq.kind == "nrrd" else "seq-mha",
+        y,
     )
 
 
 def read_tool_poses(path, tool: str | None = None) -> ToolPoses:
-    """One tool's poses from a folder of 4x4 matrices, an NDI-style ``.csv`` or a PLUS ``.seq.mha``.
+    """One tool's poses from a folder of 4x4 matrices, an NDI-style ``.csv`` or a PLUS sequence file.
 
     Parameters
     ----------
     path : str or pathlib.Path
     tool : str, optional
-        The tool, where the file holds several; default the only one.
+        The tool, where the file holds several; default the only one. In a PLUS file, a transform
+        name ``ProbeToReference`` or its unique ``Probe`` part.
 
     Raises
     ------
@@ -222,16 +240,16 @@ def read_tool_poses(path, tool: str | None = None) -> ToolPoses:
         return _read_folder(path.parent, path.name)
     if not path.exists():
         raise InputError(
-            f"{path} does not exist; pass --poses FILE (.csv, .seq.mha) or a folder of 4x4 files"
+            f"{path} does not exist; pass --poses FILE (.csv, .seq.mha, .seq.nrrd) or a folder of 4x4 files"
         )
     name = path.name.lower()
     if name.endswith(".csv"):
         return _read_csv(path, tool)
-    if name.endswith(".mha"):
-        return _read_mha(path, tool)
+    if name.endswith((".mha", ".mhd", ".nrrd", ".nhdr")):
+        return _read_plus(path, tool)
     raise InputError(
         f"{path}: cannot read poses from a {path.suffix or 'suffix-less'} file; use an NDI-style .csv, a "
-        "PLUS .seq.mha, or a folder of 4x4 matrix files"
+        "PLUS sequence file (.seq.mha, .seq.nrrd), or a folder of 4x4 matrix files"
     )
 
 

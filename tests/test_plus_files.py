@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from endolab.acquire import record_session
-from endolab.acquire.calibrate import calibrate_pivot_poses, load_tool_poses
+from endolab.acquire.calibrate import load_tool_poses
 from endolab.acquire.plus_files import (
     PlusFileTrackerSource,
     PlusFileVideoSource,
@@ -25,7 +25,7 @@ from endolab.acquire.plus_files import (
     session_from_plus_file,
 )
 from endolab.acquire.video import test_pattern as pattern
-from endolab.errors import InputError
+from endolab.errors import DataError, InputError
 from endolab.io.seqfile import read_plus_sequence, write_plus_sequence
 from endolab.io.session import Recorder, Session
 from endolab.se3 import random_T
@@ -375,12 +375,27 @@ def test_pivot_from_a_plus_nrrd_by_tool_name(tmp_path, capsys):
     poses = load_tool_poses(poses=path, tool="stylus")
     assert (poses.tool, poses.frame, poses.source) == ("Stylus", "Reference", "seq-nrrd")
     assert np.isnan(poses.T_tracker_tool[3]).all() and np.isfinite(poses.T_tracker_tool[4]).all()
-    assert "34 poses" in calibrate_pivot_poses(poses).report.title  # 6 MISSING dropped
     with pytest.raises(InputError, match="has no transform 'Scope'"):
         load_tool_poses(poses=path, tool="Scope")
     out = tmp_path / "tip.json"
-    argv = ["calibrate", "pivot", "--poses", str(path), "--tool", "Stylus", "--out", str(out), "--quiet"]
+    argv = ["calibrate", "pivot", "--poses", str(path), "--tool", "Stylus", "--out", str(out)]
     assert main(argv) == 0, capsys.readouterr().err
+    text = capsys.readouterr().out
+    assert "Stylus (seq-nrrd; 34 tracked poses of 40)" in text and "pivot in the Reference frame" in text
     rec = read_calibration(out)
     np.testing.assert_allclose(rec.transforms["T_tool_tip"][:3, 3], p_tip, atol=1e-6)
     np.testing.assert_allclose(rec.transforms["T_tracker_pivot"][:3, 3], p_pivot, atol=1e-6)
+
+
+def test_a_file_cut_anywhere_is_refused(tmp_path, good):
+    """Each format's header and pixels have fixed ends: no prefix of a file reads as good."""
+    tracking = write_plus_sequence(
+        tmp_path / "t.seq.nrrd", t_s=[0.0, 1.0], transforms={"AToB": np.eye(4)[None].repeat(2, 0)}
+    )
+    for kind, data in {**good, "tracking-nrrd": tracking.read_bytes()}.items():
+        path = tmp_path / ("c.seq.nrrd" if "nrrd" in kind else "c.seq.mha")
+        cuts = sorted({*range(0, len(data), 13), *range(max(len(data) - 40, 0), len(data))})
+        for cut in cuts:
+            path.write_bytes(data[:cut])
+            with pytest.raises(DataError):
+                read_plus_sequence(path)

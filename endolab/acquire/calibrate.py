@@ -328,6 +328,10 @@ def _camera_report(result, names, dets, found: FolderDetections, pattern) -> Cal
 def load_tool_poses(*, session=None, poses=None, tool: str | None = None, dev: str = "ndi0"):
     """One tool's poses from a recorded session (``session``) or a pose file or folder (``poses``).
 
+    A PLUS sequence file (``.seq.mha``, ``.seq.nrrd`` ...) takes any ``<X>To<Y>Transform`` as
+    ``tool``: its full name (``ProbeToReference``) or its unique ``X`` (``Probe``); the poses are then
+    ``T_<y>_<x>`` and ``ToolPoses.frame`` is ``Y`` (:func:`~endolab.io.calibration_inputs.read_tool_poses`).
+
     Returns
     -------
     endolab.io.calibration_inputs.ToolPoses
@@ -476,7 +480,7 @@ def _pivot_report(result, poses, T, idx, res, out, bound) -> CalibrationReport:
             "tip in the tool frame",
             f"({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) mm, |p| = {np.linalg.norm(p):.2f} mm",
         ),
-        ("pivot in the tracker frame", f"({q[0]:.2f}, {q[1]:.2f}, {q[2]:.2f}) mm"),
+        (f"pivot in the {poses.frame} frame", f"({q[0]:.2f}, {q[1]:.2f}, {q[2]:.2f}) mm"),
         ("RMS tip residual", f"{result.rms_mm:.3f} mm ({result.rms_per_axis_mm:.3f} mm per axis)"),
         (
             "Cramer-Rao bound (these poses)",

@@ -97,8 +97,8 @@ def _tool_names(seq: PlusSequence, names: dict | None) -> dict[str, str]:
     frames = sorted({split_transform_name(n)[1] for n in out})
     if len(frames) > 1:
         raise InputError(
-            f"names maps transforms into {len(frames)} frames ({', '.join(frames)}); a tracker frame's poses "
-            "share one: pick transforms with one 'To' frame"
+            f"{seq.path}: the transforms {list(out)} are in {len(frames)} frames ({', '.join(frames)}); a "
+            "tracker frame's poses share one: pass names= with transforms of one 'To' frame"
         )
     if len(set(out.values())) != len(out):
         raise InputError(f"names gives two transforms one tool name: {names}")

@@ -1,8 +1,9 @@
 """Interchange formats: PLUS sequence files (``.seq.mha``, ``.seq.nrrd`` ...) and NDI-style CSV.
 
-* :func:`read_plus_sequence` / :func:`write_plus_sequence` (:mod:`.plus`): PLUS's MetaIO and NRRD
-  sequence files, with images (grey or RGB, raw or compressed, attached or in a data file), every
-  ``<From>To<To>Transform`` and its status, timestamps and the image orientation. PLUS's
+* :func:`read_plus_sequence` / :func:`write_plus_sequence` (:mod:`.plus`, :mod:`.write`): PLUS's
+  MetaIO and NRRD sequence files, with images (grey or RGB, raw or compressed, attached or in a
+  data file), every ``<From>To<To>Transform`` and its status, timestamps and the image orientation
+  (:mod:`.header`, :mod:`.pixels`). PLUS's
   ``ProbeToReferenceTransform`` is endolab's ``T_reference_probe``.
 * :func:`read_seq_mha` / :func:`write_seq_mha`: the same files seen as endolab tools tracked in the
   tracker frame -- ``scope`` is ``ScopeToTrackerTransform``, read back lower-cased, poses NaN unless
@@ -17,14 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .ndi_csv import read_ndi_csv, write_ndi_csv
-from .plus import (
-    PLUS_STATUSES,
-    SUFFIXES,
-    PlusSequence,
-    read_plus_sequence,
-    split_transform_name,
-    write_plus_sequence,
-)
+from .plus import PLUS_STATUSES, SUFFIXES, PlusSequence, read_plus_sequence, split_transform_name
+from .write import write_plus_sequence
 
 __all__ = [
     "PLUS_STATUSES",

@@ -294,7 +294,10 @@ def to_mf(images: np.ndarray, header: Header, orientation: str, image_type: str)
         RF data, a transposed (RF) orientation, or an orientation PLUS does not define.
     """
     name = "UltrasoundImageOrientation" if header.kind == "metaimage" else "ultrasound image orientation"
-    if image_type.upper() not in _VIDEO_TYPES:
+    kind = image_type.upper()
+    if kind.startswith("BRIGHTNESS") and kind[10:] in _VIDEO_TYPES:
+        kind = kind[10:]  # 3D Slicer's .seq.mha writer prefixes the type with BRIGHTNESS
+    if kind not in _VIDEO_TYPES:
         raise InputError(f"{header.path}: image type {image_type!r} is not video (BRIGHTNESS or RGB_COLOR)")
     code = orientation.upper().removeprefix("US_IMG_ORIENT_")
     if code in ("", "??", "XX"):

@@ -76,7 +76,7 @@ class _Paced:
             raise InputError(f"mode must be 'asfast' or 'realtime'; got {mode!r}")
         if not speed > 0:
             raise InputError(f"speed must be > 0; got {speed!r}")
-        self.mode, self.speed = mode, float(speed)
+        self.mode, self.speed, self._t0_host = mode, float(speed), time.monotonic()
 
     def _pace(self, t_ns: int, t0_ns: int) -> None:
         if self.mode == "realtime":

@@ -57,6 +57,7 @@ PLUS_STATUSES = (
     "PATH_NOT_FOUND",
     "UNKNOWN",
 )
+_LIMIT, _LIMIT_S = 2**53, 2**33  # frame numbers; times (s, so that their ns fit an int64)
 #: File name endings read as PLUS sequence files (lower case).
 SUFFIXES = (".mha", ".mhd", ".nrrd", ".nhdr")
 
@@ -157,7 +158,12 @@ class PlusSequence:
         for i, f in enumerate(self.frame_fields):
             if field not in f:
                 raise DataError(f"{self.path}: frame {i} has no {field} field; PLUS writes one per frame")
-            out[i] = int((Decimal(f[field]) * 1_000_000_000).to_integral_value())
+            try:
+                out[i] = int((Decimal(f[field]) * 1_000_000_000).to_integral_value())
+            except (InvalidOperation, OverflowError):
+                raise DataError(
+                    f"{self.path}: frame {i}: {field} = {f[field][:40]!r} is not a time in seconds"
+                ) from None
         return out
 
     def bgr(self, i: int) -> np.ndarray:
@@ -177,8 +183,9 @@ def _number(header: Header, i: int, name: str, text: str, kind=float):
         Decimal(text)
     except (ValueError, InvalidOperation):
         raise DataError(f"{header.where(name, i)} = {text[:40]!r} is not a number") from None
-    if kind is float and not np.isfinite(value):
-        raise DataError(f"{header.where(name, i)} = {text[:40]!r} is not a finite number")
+    limit = _LIMIT if kind is int else _LIMIT_S
+    if not abs(value) < limit:  # also NaN
+        raise DataError(f"{header.where(name, i)} = {text[:40]!r} is not a finite number below {limit:.3g}")
     return value
 
 

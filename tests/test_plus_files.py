@@ -399,3 +399,25 @@ def test_a_file_cut_anywhere_is_refused(tmp_path, good):
             path.write_bytes(data[:cut])
             with pytest.raises(DataError):
                 read_plus_sequence(path)
+
+
+def test_source_arguments_and_contents_are_checked(tmp_path):
+    I4 = np.eye(4)[None].repeat(3, 0)
+    scaled = I4.copy()
+    scaled[:, 0, 0] = 0.35  # PLUS's ImageToProbe scales px to mm: no tracker pose
+    path = write_plus_sequence(
+        tmp_path / "t.seq.mha",
+        t_s=[0.0, 0.01, 0.02],
+        transforms={"ProbeToReference": I4, "StylusToTracker": I4, "ImageToProbe": scaled},
+    )
+    with pytest.raises(InputError, match="mode must be"):
+        PlusFileTrackerSource(path, mode="fast")
+    with pytest.raises(InputError, match=r"are in 3 frames \(Probe, Reference, Tracker\)"):
+        PlusFileTrackerSource(path).start()
+    with pytest.raises(DataError, match="frame 0: .*must be rigid"):
+        PlusFileTrackerSource(path, names={"ImageToProbe": "image"}).start()
+    with pytest.raises(InputError, match="holds no images"):
+        PlusFileVideoSource(path).start()
+    with PlusFileTrackerSource(path, names={"Probe": "scope"}, mode="realtime", speed=4.0) as src:
+        frames = list(src)
+    assert [f.t_rx_ns for f in frames] == [0, 10_000_000, 20_000_000] and frames[0].tools == ("scope",)

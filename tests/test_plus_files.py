@@ -403,12 +403,14 @@ def test_a_file_cut_anywhere_is_refused(tmp_path, good):
 
 def test_source_arguments_and_contents_are_checked(tmp_path):
     I4 = np.eye(4)[None].repeat(3, 0)
+    # PLUS prints 6 digits: |R^T R - I| ~ 1e-6, still a tracker pose (IGSIO's SpinePhantomFreehand has such)
+    printed = np.vectorize(lambda v: float(f"{v:.6g}"))(random_T(np.random.default_rng(9), 3))
     scaled = I4.copy()
     scaled[:, 0, 0] = 0.35  # PLUS's ImageToProbe scales px to mm: no tracker pose
     path = write_plus_sequence(
         tmp_path / "t.seq.mha",
         t_s=[0.0, 0.01, 0.02],
-        transforms={"ProbeToReference": I4, "StylusToTracker": I4, "ImageToProbe": scaled},
+        transforms={"ProbeToReference": printed, "StylusToTracker": I4, "ImageToProbe": scaled},
     )
     with pytest.raises(InputError, match="mode must be"):
         PlusFileTrackerSource(path, mode="fast")
@@ -421,3 +423,4 @@ def test_source_arguments_and_contents_are_checked(tmp_path):
     with PlusFileTrackerSource(path, names={"Probe": "scope"}, mode="realtime", speed=4.0) as src:
         frames = list(src)
     assert [f.t_rx_ns for f in frames] == [0, 10_000_000, 20_000_000] and frames[0].tools == ("scope",)
+    np.testing.assert_array_equal(np.stack([f.pose("scope") for f in frames]), printed)

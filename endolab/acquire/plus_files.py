@@ -169,7 +169,8 @@ class PlusFileTrackerSource(_Paced, TrackerSource):
             if s in ("OK", "OOV"):
                 M = seq.transforms[n][i]
                 try:
-                    q[j], t[j] = se3.to_quat_wxyz(se3.check_T(M, f"{n}Transform", tol=_RIGID_TOL))
+                    se3.check_T(M, f"{n}Transform", tol=_RIGID_TOL)
+                    q[j], t[j] = se3.quat_from_R(M[:3, :3]), M[:3, 3]
                 except InputError as exc:
                     raise DataError(f"{seq.path}: frame {i}: {exc}; a tracker pose must be rigid") from None
                 if s == "OK":

@@ -343,6 +343,10 @@ def load_tool_poses(
 
     ``tool_option`` is the command-line option that names ``tool``, for the messages.
 
+    A PLUS sequence file (``.seq.mha``, ``.seq.nrrd`` ...) takes any ``<X>To<Y>Transform`` as
+    ``tool``: its full name (``ProbeToReference``) or its unique ``X`` (``Probe``); the poses are then
+    ``T_<y>_<x>`` and ``ToolPoses.frame`` is ``Y`` (:func:`~endolab.io.calibration_inputs.read_tool_poses`).
+
     Returns
     -------
     endolab.io.calibration_inputs.ToolPoses
@@ -493,7 +497,7 @@ def _pivot_report(result, poses, T, idx, res, out, bound) -> CalibrationReport:
             "tip in the tool frame",
             f"({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) mm, |p| = {np.linalg.norm(p):.2f} mm",
         ),
-        ("pivot in the tracker frame", f"({q[0]:.2f}, {q[1]:.2f}, {q[2]:.2f}) mm"),
+        (f"pivot in the {poses.frame} frame", f"({q[0]:.2f}, {q[1]:.2f}, {q[2]:.2f}) mm"),
         ("RMS tip residual", f"{result.rms_mm:.3f} mm ({result.rms_per_axis_mm:.3f} mm per axis)"),
         (
             "Cramer-Rao bound (these poses)",

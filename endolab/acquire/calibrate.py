@@ -516,6 +516,7 @@ def calibrate_hand_eye_poses(
     view_names=None,
     extra=None,
     data_sha256: str | None = None,
+    corners=None,
 ) -> CalibrationRun:
     """Hand-eye calibration (AX = XB, moving the scope) from paired scope and camera poses.
 
@@ -537,18 +538,21 @@ def calibrate_hand_eye_poses(
         More provenance for the record (e.g. the PnP residuals of views posed from images).
     data_sha256 : str, optional
         Checksum of the data the poses came from.
+    corners : endolab.solvers.handeye.CornerObservations, optional
+        The pattern's detected corners of each view (same order), with the camera model and their
+        pixel noise: the closed form is then refined by maximum likelihood on the corners and the
+        tracker poses, and the bound is that of the corners (``camera_sigma`` is not used).
 
     Raises
     ------
     InputError
-        Different numbers of poses, fewer than 3 tracked views.
+        Different numbers of poses (or of views in ``corners``), fewer than 3 tracked views.
     DegenerateInputError
         Rotations about one axis only, or pure translations.
+    ConvergenceError
+        The refinement on the corners did not converge.
     """
     from ..io.calibration_files import from_results
-    from ..solvers.bounds import hand_eye_bound
-    from ..solvers.handeye import solve_hand_eye
-    from ..solvers.handeye_model import PoseNoise
 
     A, C = np.asarray(scope.T_tracker_tool, float), np.asarray(camera.T_tracker_tool, float)
     if len(A) != len(C):
@@ -564,17 +568,11 @@ def calibrate_hand_eye_poses(
             f"{int(ok.sum())} views with both poses; hand-eye needs at least 3 (in practice 10-20)"
         )
     A, C, idx = A[ok], C[ok], np.flatnonzero(ok)
-    tn = PoseNoise(rot_sigma_rad=tracker_sigma[1], trans_sigma_mm=tracker_sigma[0])
-    cn = PoseNoise(rot_sigma_rad=camera_sigma[1], trans_sigma_mm=camera_sigma[0])
-    result = solve_hand_eye(A, C, method=method, tracker_noise=tn, camera_noise=cn, refine=False)
-    b = hand_eye_bound(A, result.T_scope_cam, result.T_tracker_grid, tracker_noise=tn, camera_noise=cn)
-    bound = {
-        "name": "Cramer-Rao bound of the recorded poses",
-        "tracker_sigma_mm_rad": list(map(float, tracker_sigma)),
-        "camera_sigma_mm_rad": list(map(float, camera_sigma)),
-        "rmse_T_scope_cam_rot_deg": b.X_rot_rmse_deg,
-        "rmse_T_scope_cam_trans_mm": b.X_trans_rmse_mm,
-    }
+    if corners is not None and corners.n_views != len(ok):
+        raise InputError(f"corners holds {corners.n_views} views for {len(ok)} poses; give one per view")
+    cs = None if corners is None else corners.subset(idx)
+    result, b, bound, camera_text = _solve_hand_eye_bound(A, C, method, tracker_sigma, camera_sigma, cs)
+    X = result.T_scope_cam
     d = result.diagnostics
     res = np.asarray(d.trans_residual_mm, float)
     out = flag_outliers(res) | np.asarray(d.outlier_flags, bool)
@@ -586,11 +584,13 @@ def calibrate_hand_eye_poses(
         **dict(extra or {}),
     }
     record = from_results(result, bound=bound, extra=extra, data_sha256=data_sha256)
-    X = result.T_scope_cam
     axes = (A @ X)[:, :3, 2]  # the optical axis in the tracker frame, per view
+    method_text = f"{result.method} (closed form)"
+    if result.refined:
+        method_text = f"{result.method}, refined by ML on the corners ({d.ml.reproj_rms_px:.3f} px RMS)"
     summary = (
         ("views", f"{len(A)} of {len(ok)} ({scope.tool} poses paired by order with camera poses)"),
-        ("method", f"{result.method} (closed form)"),
+        ("method", method_text),
         ("T_scope_cam translation", "(" + ", ".join(f"{v:.2f}" for v in X[:3, 3]) + ") mm"),
         (
             "RMS consistency residual",
@@ -599,8 +599,7 @@ def calibrate_hand_eye_poses(
         (
             "Cramer-Rao bound (these poses)",
             f"{b.X_rot_rmse_deg:.3f} deg, {b.X_trans_rmse_mm:.3f} mm RMS for tracker noise "
-            f"{tracker_sigma[0]:g} mm / {tracker_sigma[1]:g} rad, camera {camera_sigma[0]:g} mm / "
-            f"{camera_sigma[1]:g} rad",
+            f"{tracker_sigma[0]:g} mm / {tracker_sigma[1]:g} rad, {camera_text}",
         ),
         ("motion", f"largest rotation {d.max_rotation_deg:.1f} deg, axis spread {d.axis_spread_deg:.1f} deg"),
         (f"outliers (> {OUTLIER_FACTOR:g} x median residual)", f"{int(out.sum())} of {len(A)} views"),
@@ -625,3 +624,34 @@ def calibrate_hand_eye_poses(
         rows=rows,
     )
     return CalibrationRun(record, result, report, bound)
+
+
+def _solve_hand_eye_bound(A, C, method, tracker_sigma, camera_sigma, corners):
+    """The hand-eye estimate (closed form, or refined on ``corners``), its bound and the bound's words."""
+    from ..solvers.bounds import hand_eye_bound
+    from ..solvers.handeye import solve_hand_eye
+    from ..solvers.handeye_model import PoseNoise
+
+    tn = PoseNoise(rot_sigma_rad=tracker_sigma[1], trans_sigma_mm=tracker_sigma[0])
+    if corners is None:
+        cn = PoseNoise(rot_sigma_rad=camera_sigma[1], trans_sigma_mm=camera_sigma[0])
+        noise = {"camera_sigma_mm_rad": list(map(float, camera_sigma))}
+        text = f"camera {camera_sigma[0]:g} mm / {camera_sigma[1]:g} rad"
+    else:
+        cn, noise = None, {"pixel_sigma_px": float(corners.pixel_sigma_px)}
+        text = f"corners {corners.pixel_sigma_px:g} px"
+    refine = corners is not None
+    result = solve_hand_eye(
+        A, C, method=method, tracker_noise=tn, camera_noise=cn, corners=corners, refine=refine
+    )
+    b = hand_eye_bound(
+        A, result.T_scope_cam, result.T_tracker_grid, tracker_noise=tn, camera_noise=cn, corners=corners
+    )
+    bound = {
+        "name": "Cramer-Rao bound of the recorded poses",
+        "tracker_sigma_mm_rad": list(map(float, tracker_sigma)),
+        **noise,
+        "rmse_T_scope_cam_rot_deg": b.X_rot_rmse_deg,
+        "rmse_T_scope_cam_trans_mm": b.X_trans_rmse_mm,
+    }
+    return result, b, bound, text

@@ -16,7 +16,7 @@ import numpy as np
 from ..errors import ConvergenceError, DegenerateInputError, DetectionError, InputError
 from .calibrate import CalibrationRun, Progress, describe_pattern, detect_folder
 
-__all__ = ["PatternPoses", "pose_folder", "calibrate_hand_eye_images"]
+__all__ = ["PatternPoses", "pose_folder", "calibrate_hand_eye_images", "add_pnp_to_report"]
 
 
 @dataclass(frozen=True)
@@ -177,20 +177,47 @@ def calibrate_hand_eye_images(
         extra=extra,
         data_sha256=files_sha256(poses.files),
     )
-    rms = poses.rms_px[ok]
+    return add_pnp_to_report(run, names, poses.rms_px, poses.rejected, pattern)
+
+
+def add_pnp_to_report(run: CalibrationRun, names, pnp_rms_px, rejected: dict, pattern) -> CalibrationRun:
+    """A hand-eye run's report with each view's PnP reprojection RMS and the views that gave no pose.
+
+    Parameters
+    ----------
+    run : CalibrationRun
+        Of :func:`endolab.acquire.calibrate.calibrate_hand_eye_poses`, with ``names`` as its view names.
+    names : sequence of str
+        Every view's name, in order.
+    pnp_rms_px : array_like, shape (N,)
+        PnP reprojection RMS per view (px); NaN where the view gave no pose.
+    rejected : dict of str to str
+        By view name, why it gave no pose.
+    pattern : Chessboard or CharucoBoard
+
+    Returns
+    -------
+    CalibrationRun
+        The same record, result and bound; the report's summary adds the PnP line (and the views
+        without a pose), its table a ``PnP RMS (px)`` column.
+    """
+    rms_all = np.asarray(pnp_rms_px, float)
+    ok = np.isfinite(rms_all)
+    rms = rms_all[ok]
     summary = (
         *run.report.summary,
         ("pattern", describe_pattern(pattern)),
         (
             "PnP reprojection RMS",
-            f"median {np.median(rms):.3f} px, largest {np.max(rms):.3f} px ({int(ok.sum())} of {n} images)",
+            f"median {np.median(rms):.3f} px, largest {np.max(rms):.3f} px ({int(ok.sum())} of {len(names)} "
+            "images)",
         ),
     )
-    if poses.rejected:
-        summary += (("no pose from", ", ".join(poses.rejected)),)
-    by_name = dict(zip(names, poses.rms_px, strict=True))
+    if rejected:
+        summary += (("no pose from", ", ".join(rejected)),)
+    by_name = dict(zip(names, rms_all, strict=True))
     rows = tuple((*r[:3], f"{by_name[r[0]]:.3f}", r[3]) for r in run.report.rows)
-    rows += tuple((name, "", "", "", f"not used: {why}") for name, why in poses.rejected.items())
+    rows += tuple((name, "", "", "", f"not used: {why}") for name, why in rejected.items())
     columns = ("view", "residual (mm)", "residual (deg)", "PnP RMS (px)", "flag")
     report = replace(run.report, summary=summary, rows=rows, columns=columns)
     return CalibrationRun(run.record, run.result, report, run.bound)

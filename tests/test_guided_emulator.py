@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from endolab import se3
+from endolab.acquire.half_turn import half_turn_permutation
 from endolab.camera import project_points
 from endolab.errors import InputError
 from endolab.experiments import guided_acquisition as ga
@@ -47,7 +48,7 @@ def test_the_detected_corners_and_their_labelling_follow_the_true_camera(steps):
     C_true = se3.inv(X) @ se3.inv(A0) @ Y
     uv = last["corners_px"]  # the last view, in the labelling chosen from the tracker's motions
     truth = project_points(se3.transform_points(C_true[-1], ga.BOARD.points_grid), ga.SCOPE.camera)
-    flipped = truth[ge._half_turn()]
+    flipped = truth[half_turn_permutation(ga.BOARD)]
     err = min(np.abs(uv - truth).max(), np.abs(uv - flipped).max())
     assert err < 1.0  # px: the detector on the rendered frame
     # the hand-eye's grid frame is the first view's labelling: the estimate's points are the board's

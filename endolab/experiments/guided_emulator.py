@@ -36,6 +36,7 @@ import numpy as np
 
 from .. import se3
 from ..acquire import EmulatedTrackerSource, SimulatedVideoSource
+from ..acquire.half_turn import choose_half_turn, half_turn_permutation
 from ..errors import EndolabError
 from ..sim.render import render_pattern
 from ..solvers.handeye import CornerObservations, solve_hand_eye
@@ -88,18 +89,6 @@ class _RenderedCamera:
         return np.repeat(np.asarray(g)[:, :, None], 3, axis=2)
 
 
-def _half_turn() -> np.ndarray:
-    """The permutation of the board's points under a half turn about its centre."""
-    P = BOARD.points_grid
-    Q = 2.0 * P.mean(0) - P
-    return np.argmin(np.sum((Q[:, None, :] - P[None, :, :]) ** 2, axis=2), axis=1)
-
-
-def _angle(T: np.ndarray) -> np.ndarray:
-    tr = np.trace(T[..., :3, :3], axis1=-2, axis2=-1)
-    return np.arccos(np.clip((tr - 1.0) / 2.0, -1.0, 1.0))
-
-
 class _EmulatedSession:
     """The session's measurements through the emulator (tracker) and the video source (camera)."""
 
@@ -110,7 +99,7 @@ class _EmulatedSession:
         self.uv: list[np.ndarray] = []
         self.C: list[np.ndarray] = []
         self.n_polls = 0
-        self.perm = _half_turn()
+        self.perm = half_turn_permutation(BOARD)
 
     def measure(self, A0: np.ndarray) -> bool:
         """Put the scope at true pose ``A0``, poll the tracker, grab and detect a frame; False if lost."""
@@ -142,10 +131,8 @@ class _EmulatedSession:
         cands = [(u, solve_pnp(BOARD.points_grid, u, SCOPE.camera).T_cam_grid) for u in (uv, uv[self.perm])]
         if not self.A_meas:
             return cands[0]
-        A_prev, C_prev = np.array(self.A_meas), np.array(self.C)
-        a = _angle(se3.inv(A_prev) @ A)
-        cost = [float(np.sum((a - _angle(C @ se3.inv(C_prev))) ** 2)) for _, C in cands]
-        return cands[int(np.argmin(cost))]
+        k = choose_half_turn(self.A_meas, self.C, A, [C for _, C in cands])
+        return cands[k]
 
     def solve(self, noise):
         corners = CornerObservations(BOARD.points_grid, self.uv, SCOPE.camera, CORNER_SIGMA_PX)

@@ -58,6 +58,14 @@ import numpy as np
 import pandas as pd
 
 from .. import se3
+from ..acquire.guided_hand_eye import (  # the scene's admissible region and candidate moves, defined once
+    MARGIN_PX,
+    MAX_VIEW_ANGLE_DEG,
+    ROLLS_DEG,
+    ROTATIONS_DEG,
+    TRANSLATIONS_MM,
+    VIEW_DISTANCE_MM,
+)
 from ..camera import project_points
 from ..errors import EndolabError, InputError
 from ..sim.error_maps import pooled_pose_noise
@@ -91,11 +99,6 @@ MAX_POSES = 40
 N_INITIAL = 3
 STRATEGIES = ("guided", "random")
 DISTANCE_MM = 1500.0  # the nominal marker distance from the tracker (mm), as the design study's
-VIEW_DISTANCE_MM = (70.0, 150.0)
-MAX_VIEW_ANGLE_DEG = 50.0
-ROTATIONS_DEG = (15.0, 30.0, 45.0)
-TRANSLATIONS_MM = (20.0, 40.0)
-ROLLS_DEG = (15.0, 30.0, 45.0, 90.0, 135.0, 180.0)
 EXECUTION_ROT_DEG = 5.0
 EXECUTION_TRANS_MM = 10.0
 EXECUTION_RETRIES = 5
@@ -108,7 +111,7 @@ WORKSPACE = Workspace(
     BOARD.points_grid,
     distance_mm=VIEW_DISTANCE_MM,
     max_view_angle_deg=MAX_VIEW_ANGLE_DEG,
-    margin_px=5.0,
+    margin_px=MARGIN_PX,
     marker_in_volume=TRACKER.volume.contains,
     marker_normal_scope=TOOL.normal_tool,
     max_marker_angle_deg=TRACKER.max_marker_angle_deg,

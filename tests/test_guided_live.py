@@ -72,7 +72,7 @@ def _check_calibration(run, statuses, tolerance_mm):
 def _feed(session, hand, camera, strategy, seed, n_frames=3000):
     """The fast drive: poses at 60 Hz (truth + the noise model's noise) and frames at 15 Hz."""
     noise = np.random.default_rng([seed, 8])
-    user = np.random.default_rng([seed, 4])
+    user = gl.SimulatedUser(strategy, hand, np.random.default_rng([seed, 4]))
     statuses, k_pose = [], 0
     for k in range(n_frames):
         t = k / FPS
@@ -84,10 +84,9 @@ def _feed(session, hand, camera, strategy, seed, n_frames=3000):
             k_pose += 1
         s = session.add_frame(t, camera.image_at(hand.pose_at(t)), k)
         statuses.append(s)
+        user(s)
         if s.stop:
             return statuses
-        if s.accepted:
-            hand.move_to(t + 1.0 / FPS, gl.next_pose(strategy, hand.A, s.view, user))
     raise AssertionError(f"no stop after {n_frames} frames")
 
 

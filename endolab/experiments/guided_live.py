@@ -10,7 +10,10 @@ hand is simulated on the scene of :mod:`endolab.experiments.guided_acquisition`:
   else the next best) with the experiment's execution error (5 deg, 10 mm RMS), retried while the
   pose would lose the pattern or the marker (:data:`~endolab.experiments.guided_acquisition.WORKSPACE`
   at the truth: the user sees the screen and the tracker's light); the random user goes to a random
-  admissible pose. The first pose is the experiment's first pose for the seed.
+  admissible pose. The first pose is the experiment's first pose for the seed. If no view is taken
+  within ``PATIENCE_S`` of holding (the pattern not fully found, or the marker not seen, though the
+  pose is admissible at the truth: the detector can miss a corner a few pixels from the image's edge),
+  the user tries the move again, from the last view's pose with a new execution error.
 * **The tracker** is the NDI emulator (Polaris Spectra, the seed's device, virtual clock) read through
   the real driver; the scene clock is the video's (frame ``k`` at ``k / fps``): before each frame the
   emulator's clock is advanced to it and the tool set to the user's pose at that instant
@@ -53,12 +56,26 @@ from .guided_acquisition import (
 )
 from .guided_emulator import NOISE_SIGMA_DN, TOOL_NAME, emulator_scenario
 
-__all__ = ["FPS", "MOVE_S", "LiveSession", "live_session", "live_comparison"]
+__all__ = [
+    "FPS",
+    "MOVE_S",
+    "PATIENCE_S",
+    "Hand",
+    "Camera",
+    "SimulatedUser",
+    "next_pose",
+    "first_pose",
+    "LiveSession",
+    "live_session",
+    "live_comparison",
+]
 
 FPS = 15.0
 """Frame rate of the simulated camera (frames per scene second)."""
 MOVE_S = 0.4
 """How long the simulated user takes to move between views (s)."""
+PATIENCE_S = 2.0
+"""How long the simulated user holds a pose that gives no view before trying the move again (s)."""
 PX_PER_MM = round(1.5 * float(SCOPE.camera.K[0, 0]) / 50.0, 1)  # render_pattern's 1.5 texels/px at 50 mm
 
 
@@ -144,6 +161,33 @@ def first_pose(seed: int) -> np.ndarray:
     return _random_poses(np.random.default_rng([seed, 3]), 1)[0]
 
 
+class SimulatedUser:
+    """The user's reaction to the loop's status: move on after a view, try again when none comes.
+
+    Parameters
+    ----------
+    strategy : {"guided", "random"}
+    hand : Hand
+    rng : numpy.random.Generator
+        The user's execution errors and random poses.
+    """
+
+    def __init__(self, strategy: str, hand: Hand, rng: np.random.Generator):
+        self.strategy, self.hand, self.rng = strategy, hand, rng
+        self.last_A, self.last_view = None, None
+
+    def __call__(self, status) -> None:
+        """React to one frame's :class:`~endolab.acquire.guided_hand_eye.FrameStatus`."""
+        hand, t = self.hand, status.t_s
+        if status.stop:
+            return
+        if status.accepted:
+            self.last_A, self.last_view = hand.A.copy(), status.view
+        elif self.last_view is None or hand.path is not None or t - hand.still_since(t) <= PATIENCE_S:
+            return
+        hand.move_to(t + 1.0 / FPS, next_pose(self.strategy, self.last_A, self.last_view, self.rng))
+
+
 class _Scene:
     """The emulator's tool and the rendered camera on the video's clock."""
 
@@ -210,11 +254,11 @@ def live_session(
     statuses: list = []
     with EmulatedTrackerSource("spectra", scenario=emulator_scenario(seed)) as tracker:
         scene = _Scene(tracker, hand, camera)
+        react = SimulatedUser(strategy, hand, user)
 
         def on_status(s) -> None:
             statuses.append(s)
-            if s.accepted and not s.stop:
-                hand.move_to(s.t_s + 1.0 / FPS, next_pose(strategy, hand.A, s.view, user))
+            react(s)
 
         with SimulatedVideoSource(scene.render, fps=FPS, realtime=False, n_frames=100 * max_views) as video:
             run = calibrate_hand_eye_guided(

@@ -128,6 +128,9 @@ def test_choose_half_turn_picks_the_labelling_the_tracker_agrees_with():
     np.testing.assert_allclose(P[perm] + P, 2 * P.mean(0) + 0 * P, atol=1e-9)  # about the centre
     assert half_turn_permutation(Chessboard(9, 6, 5.0)) is None
     assert half_turn_permutation(CharucoBoard(5, 7, 40.0, 20.0, "DICT_6X6_250")) is None
+    assert half_turn_permutation(Chessboard(7, 7, 5.0)) is not None  # a quarter turn changes its colours
+    with pytest.raises(InputError, match="quarter turn"):
+        half_turn_permutation(Chessboard(6, 6, 5.0))
     A = ga._random_poses(np.random.default_rng(3), 4)
     C = se3.inv(X) @ se3.inv(A) @ Y
     c = P.mean(0)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import se3
+from ..errors import InputError
 
 __all__ = ["half_turn_permutation", "choose_half_turn"]
 
@@ -25,11 +26,23 @@ def half_turn_permutation(pattern) -> np.ndarray | None:
     numpy.ndarray of int, shape (M,), or None
         ``perm[k]`` is the point that point ``k`` lands on; None when the half-turned pattern looks
         different (a ChArUco board, a chessboard with ``inner_cols + inner_rows`` odd).
+
+    Raises
+    ------
+    InputError
+        A square chessboard with an even number of inner corners a side: it also looks the same turned
+        by a quarter turn, which the two labellings compared (as detected, half-turned) do not cover.
     """
     from ..patterns import Chessboard
 
     if not isinstance(pattern, Chessboard) or (pattern.inner_cols + pattern.inner_rows) % 2:
         return None
+    if pattern.inner_cols == pattern.inner_rows and pattern.inner_cols % 2 == 0:
+        raise InputError(
+            f"a {pattern.inner_cols}x{pattern.inner_rows} chessboard looks the same turned by a quarter "
+            "turn, so its corners cannot be labelled: use one with different numbers of inner corners "
+            "(e.g. 8x6) or a ChArUco board"
+        )
     P = pattern.points_grid
     Q = 2.0 * P.mean(0) - P
     return np.argmin(np.sum((Q[:, None, :] - P[None, :, :]) ** 2, axis=2), axis=1)

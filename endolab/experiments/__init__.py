@@ -8,6 +8,8 @@
   invariant dot (``notebooks/30_progressive_handeye.ipynb``);
 - :mod:`.design` -- the hand-eye design study (``notebooks/40_design_study.ipynb``);
 - :mod:`.guided_acquisition` -- guided against random hand-eye acquisition, simulated (``docs/guidance.md``);
+  :mod:`.guided_emulator` the same session through the NDI emulator, :mod:`.guided_live` the live loop
+  (:mod:`endolab.acquire.guided_hand_eye`) with a simulated user;
 - :mod:`.teaching` -- the calibration concepts of ``notebooks/03_calibration_concepts.ipynb``;
 - :mod:`.catalogue` -- the named studies and recorded datasets the command line finds.
 

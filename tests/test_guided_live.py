@@ -183,3 +183,38 @@ def test_through_the_emulator_views_are_still_and_the_calibration_meets_its_boun
         assert float(se3.trans_err_mm(v.T_tracker_scope, hand.log[v.t_s])) < 2.0
     assert run.record.provenance["guidance"]["reached"] is True
     assert len(statuses) == statuses[-1].frame_index + 1  # every frame had a status
+
+
+@pytest.mark.slow
+def test_on_the_hosts_clock_a_real_time_emulator_and_a_paced_camera_calibrate_too():
+    """The default time base (host grab and poll times) with the emulator on a real clock; ~9 s."""
+    import dataclasses
+
+    from endolab.acquire import EmulatedTrackerSource, SimulatedVideoSource
+    from endolab.experiments import guided_emulator as ge
+
+    scenario = {**ge.emulator_scenario(0), "clock": {"mode": "real"}}
+    hand, camera = gl.Hand(gl.first_pose(0)), gl.Camera(0)
+    user = gl.SimulatedUser("guided", hand, np.random.default_rng([0, 4]))
+    statuses, tol = [], 0.3
+    with EmulatedTrackerSource("spectra", scenario=scenario) as tracker:
+        sent = []
+
+        def render(t_s):  # the user's clock is the paced video's (frame index / fps)
+            A = hand.pose_at(t_s)
+            if not sent or not np.array_equal(A, sent[-1]):
+                tracker.emulator.control("set_pose", tool=ge.TOOL_NAME, T=A.tolist())
+                sent.append(np.array(A))
+            return camera.image_at(A)
+
+        def on_status(s):
+            statuses.append(s)
+            user(dataclasses.replace(s, t_s=s.frame_index / FPS))
+
+        with SimulatedVideoSource(render, fps=FPS, realtime=True) as video:
+            run = calibrate_hand_eye_guided(
+                tracker, ge.TOOL_NAME, video, ga.BOARD, ga.SCOPE.camera, tol, 20, on_status
+            )
+    assert run.reached and statuses[-1].stop and len(run.views) < 20
+    assert {MOVING, HOLDING, ACCEPTED} <= {s.state for s in statuses}
+    assert float(se3.trans_err_mm(run.result.T_scope_cam, X)) <= 3.0 * run.history[-1].predicted_tip_mm

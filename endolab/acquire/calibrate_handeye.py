@@ -198,8 +198,12 @@ def _paired(scope, camera, board):
     return A, C, B, np.flatnonzero(ok), n
 
 
-def _solve(setup: str, method: str, A, C, B, tn, cn):
-    """``(result, bound)``: one set-up's closed form and its Cramér-Rao bound at the estimate."""
+def _solve(setup: str, method: str, A, C, B, tn, cn, corners=None):
+    """``(result, bound)``: one set-up's closed form and its Cramér-Rao bound at the estimate; with
+    ``corners`` (moving-scope only), the closed form refined by ML on the corners and their bound."""
+    if corners is not None:
+        r = solve_hand_eye(A, C, method=method, tracker_noise=tn, corners=corners, refine=True)
+        return r, hand_eye_bound(A, r.T_scope_cam, r.T_tracker_grid, tracker_noise=tn, corners=corners)
     noise = {"tracker_noise": tn, "camera_noise": cn, "refine": False}
     if setup == "moving-board":
         r = solve_axbyc(A, B, C, method=method, gridmarker_noise=tn, **noise)
@@ -226,6 +230,7 @@ def calibrate_hand_eye_poses(
     view_names=None,
     extra=None,
     data_sha256: str | None = None,
+    corners=None,
 ) -> CalibrationRun:
     """Hand-eye calibration of a tracked scope from paired poses, in one of paper 001's set-ups.
 
@@ -255,6 +260,11 @@ def calibrate_hand_eye_poses(
         More provenance for the record (e.g. the PnP residuals of views posed from images).
     data_sha256 : str, optional
         Checksum of the data the poses came from.
+    corners : endolab.solvers.handeye.CornerObservations, optional
+        Moving-scope only: the pattern's detected corners of each view (same order), with the camera
+        model and their pixel noise. The closed form is then refined by maximum likelihood on the
+        corners and the tracker poses, and the bound is that of the corners (``camera_sigma`` is not
+        used).
 
     Returns
     -------
@@ -268,14 +278,23 @@ def calibrate_hand_eye_poses(
     InputError
         An unknown set-up or a method of another set-up; board poses missing (or given to
         moving-scope); different numbers of poses; fewer than 3 views with every pose; the still
-        body moved (the message says by how much).
+        body moved (the message says by how much); ``corners`` for another set-up than moving-scope,
+        or with another number of views.
     DegenerateInputError
         The moving body's rotations are about one axis only, or pure translations.
+    ConvergenceError
+        The refinement on the corners did not converge.
     """
     from ..io.calibration_files import from_results
 
     method = check_setup(setup, method, board is not None)
     A, C, B, idx, n = _paired(scope, camera, board)
+    if corners is not None:
+        if setup != "moving-scope":
+            raise InputError(f"corners refine the moving-scope set-up only; got setup={setup!r}")
+        if corners.n_views != n:
+            raise InputError(f"corners holds {corners.n_views} views for {n} poses; give one per view")
+        corners = corners.subset(idx)
     still = None
     if setup != "moving-scope":
         still = _check_still(
@@ -283,12 +302,17 @@ def calibrate_hand_eye_poses(
         )
     tn = PoseNoise(rot_sigma_rad=tracker_sigma[1], trans_sigma_mm=tracker_sigma[0])
     cn = PoseNoise(rot_sigma_rad=camera_sigma[1], trans_sigma_mm=camera_sigma[0])
-    result, b = _solve(setup, method, A, C, B, tn, cn)
+    result, b = _solve(setup, method, A, C, B, tn, cn, corners)
     y_name = "T_gridmarker_grid" if setup == "moving-board" else "T_tracker_grid"
+    camera_noise = (
+        {"camera_sigma_mm_rad": list(map(float, camera_sigma))}
+        if corners is None
+        else {"pixel_sigma_px": float(corners.pixel_sigma_px)}
+    )
     bound = {
         "name": "Cramer-Rao bound of the recorded poses",
         "tracker_sigma_mm_rad": list(map(float, tracker_sigma)),
-        "camera_sigma_mm_rad": list(map(float, camera_sigma)),
+        **camera_noise,
         "rmse_T_scope_cam_rot_deg": b.X_rot_rmse_deg,
         "rmse_T_scope_cam_trans_mm": b.X_trans_rmse_mm,
         f"rmse_{y_name}_rot_deg": b.Y_rot_rmse_deg,
@@ -316,7 +340,12 @@ def calibrate_hand_eye_poses(
     names = [str(i) for i in range(n)] if view_names is None else [str(v) for v in view_names]
     labels = tuple(names[int(i)] for i in idx)
     views = _Views(labels, res, np.asarray(d.rot_residual_deg, float), out, C)
-    report = _report(setup, result, views, n, scope, board, b, y_name, still, tracker_sigma, camera_sigma)
+    camera_text = (
+        f"camera {camera_sigma[0]:g} mm / {camera_sigma[1]:g} rad"
+        if corners is None
+        else f"corners {corners.pixel_sigma_px:g} px"
+    )
+    report = _report(setup, result, views, n, scope, board, b, y_name, still, tracker_sigma, camera_text)
     return CalibrationRun(record, result, report, bound)
 
 
@@ -329,7 +358,7 @@ class _Views:
     T_cam_grid: np.ndarray
 
 
-def _report(setup, result, v: _Views, n, scope, board, b, y_name, still, tracker_sigma, camera_sigma):
+def _report(setup, result, v: _Views, n, scope, board, b, y_name, still, tracker_sigma, camera_text):
     X, d = result.T_scope_cam, result.diagnostics
     paired = f"{scope.tool} poses paired by order with camera" + (
         "" if board is None else f" and {board.tool}"
@@ -338,7 +367,7 @@ def _report(setup, result, v: _Views, n, scope, board, b, y_name, still, tracker
     summary = [
         ("set-up", f"{setup} ({_EQUATION[setup]})"),
         ("views", f"{len(v.labels)} of {n} ({paired} poses)"),
-        ("method", f"{result.method} (closed form)"),
+        ("method", _method_text(result)),
         ("T_scope_cam translation", "(" + ", ".join(f"{x:.2f}" for x in X[:3, 3]) + ") mm"),
         (
             "RMS consistency residual",
@@ -348,8 +377,7 @@ def _report(setup, result, v: _Views, n, scope, board, b, y_name, still, tracker
             "Cramer-Rao bound (these poses)",
             f"T_scope_cam {b.X_rot_rmse_deg:.3f} deg, {b.X_trans_rmse_mm:.3f} mm; {y_name} "
             f"{b.Y_rot_rmse_deg:.3f} deg, {b.Y_trans_rmse_mm:.3f} mm RMS for tracker noise "
-            f"{tracker_sigma[0]:g} mm / {tracker_sigma[1]:g} rad, camera {camera_sigma[0]:g} mm / "
-            f"{camera_sigma[1]:g} rad",
+            f"{tracker_sigma[0]:g} mm / {tracker_sigma[1]:g} rad, {camera_text}",
         ),
         (
             "motion",
@@ -381,3 +409,10 @@ def _report(setup, result, v: _Views, n, scope, board, b, y_name, still, tracker
         columns=("view", "residual (mm)", "residual (deg)", "flag"),
         rows=rows,
     )
+
+
+def _method_text(result) -> str:
+    if getattr(result, "refined", False):
+        rms = result.diagnostics.ml.reproj_rms_px
+        return f"{result.method}, refined by ML on the corners ({rms:.3f} px RMS)"
+    return f"{result.method} (closed form)"

@@ -6,7 +6,8 @@ TrackerSource, LiveTrackerSource(url, tools), EmulatedTrackerSource(device, scen
 ReplayTrackerSource(session, mode="asfast"|"realtime", speed=1.0),
 recorded_frames(session, dev) -> {seq: frame}
 VideoSource, VideoFrame, CaptureVideoSource(index|file|url), SimulatedVideoSource(render, fps),
-ReplayVideoSource(session, cam)
+ReplayVideoSource(session, cam); VideoSource.read_latest() for a capture on demand
+StillDetector(tools, window_s=..., max_mm=...), poll_until_still(tracker, detector): hands-free capture
 SplitVideoSource(inner, "side-by-side"|"top-bottom"), StereoVideoSource(left, right): stereo video
 record_session(root, tracker, video=None, duration_s=..., progress=...) -> Path
 measure_alignment(session) -> AlignmentReport (per-stream rate/jitter, nearest-frame offsets)
@@ -32,6 +33,7 @@ from .sources import (
     recorded_frames,
 )
 from .stereo import SplitVideoSource, StereoVideoSource, split_frame
+from .still import StillDetector, poll_until_still
 from .video import CaptureVideoSource, ReplayVideoSource, SimulatedVideoSource, VideoFrame, VideoSource
 
 __all__ = [
@@ -48,6 +50,8 @@ __all__ = [
     "SplitVideoSource",
     "StereoVideoSource",
     "split_frame",
+    "StillDetector",
+    "poll_until_still",
     "measure_alignment",
     "AlignmentReport",
     "StreamTiming",

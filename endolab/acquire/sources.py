@@ -240,13 +240,26 @@ class EmulatedTrackerSource(LiveTrackerSource):
         InputError
             The source is not started, or ``t_s`` is in the emulator's past.
         """
+        self.advance_to(t_s, margin_s=margin_s)
+        return self.poll()
+
+    def advance_to(self, t_s: float, *, margin_s: float = 0.0) -> None:
+        """Advance the emulator's virtual clock to scene time ``t_s`` (plus ``margin_s``), without polling.
+
+        What a scripted operator does between captures on a virtual clock: the scene moves on to the
+        instant, and whatever polls next (a live acquisition's own :meth:`poll`) reads the device there.
+
+        Raises
+        ------
+        InputError
+            The source is not started, or ``t_s`` is in the emulator's past.
+        """
         if self.emulator is None:
             raise InputError("the source is not started; use it in a 'with' block or call start()")
         now = float(self.emulator.control("get_state")["t_s"])
         if t_s < now:
-            raise InputError(f"cannot poll at {t_s:.3f} s: the emulator is at {now:.3f} s already")
+            raise InputError(f"cannot go to {t_s:.3f} s: the emulator is at {now:.3f} s already")
         self.emulator.control("advance", dt_s=t_s - now + margin_s)
-        return self.poll()
 
     def describe(self) -> dict:
         return {**super().describe(), "source": "emulated", "profile": self.device}

@@ -53,6 +53,14 @@ class VideoSource(Stream, ABC):
     def read(self) -> VideoFrame:
         """The next frame; :class:`~endolab.io.tracking.EndOfStream` when a finite source ends."""
 
+    def read_latest(self) -> VideoFrame:
+        """The frame the camera shows now, for a capture on demand; default :meth:`read`.
+
+        A device that buffers frames while nobody reads (V4L2, most USB grabbers) would otherwise hand
+        out a frame from before the capture was asked for: :class:`CaptureVideoSource` drops them.
+        """
+        return self.read()
+
     def stop(self) -> None:
         """Release the source (idempotent)."""
         return None
@@ -144,6 +152,28 @@ class CaptureVideoSource(VideoSource):
 
     def read(self) -> VideoFrame:
         self.grab()
+        return self.retrieve()
+
+    #: Most buffered frames :meth:`read_latest` drops before it takes one (V4L2 keeps 4 by default).
+    MAX_STALE_FRAMES = 8
+
+    def read_latest(self) -> VideoFrame:
+        """The newest frame of a device or stream; a file's next frame (a file has no "now").
+
+        Frames are grabbed until a grab has to wait for the camera -- at least half a frame period
+        (``nominal_fps``, 30 Hz if the device reports none) -- or :attr:`MAX_STALE_FRAMES` were
+        dropped; that frame is decoded. The dropped frames count in :attr:`VideoFrame.index`.
+        """
+        cap = self._started()
+        if cap.is_file:
+            return self.read()
+        fps = cap.nominal_fps or 30.0
+        for k in range(self.MAX_STALE_FRAMES + 1):
+            t0 = time.monotonic_ns()
+            if k:
+                self._n += 1  # the frame grabbed before this one is dropped
+            if (self.grab() - t0) * 1e-9 >= 0.5 / fps:
+                break
         return self.retrieve()
 
     def stop(self) -> None:

@@ -168,7 +168,8 @@ class Capture:
         ):
             if name in self.requested:
                 self.cap.set(prop, float(self.requested[name]))
-        self.is_file = isinstance(source, str) and "://" not in source
+        # a regular file: it ends, and has no "now" (a device path such as /dev/video0 is not one)
+        self.is_file = isinstance(source, str) and "://" not in source and os.path.isfile(source)
 
     def grab(self) -> int:
         """Grab the next frame (not decoded yet); returns ``t_grab_ns`` (host monotonic ns).
@@ -213,6 +214,11 @@ class Capture:
         t_grab = self.grab()
         image, t_ret, pos = self.retrieve()
         return image, t_grab, t_ret, pos
+
+    @property
+    def nominal_fps(self) -> float:
+        """The frame rate the device reports (Hz); 0 if it reports none."""
+        return float(self.cap.get(self._cv2.CAP_PROP_FPS) or 0.0)
 
     def describe(self) -> dict:
         """What the device granted (``get`` after ``set``), beside what was requested.
@@ -260,12 +266,13 @@ class VideoFileWriter:
 
     For test cameras: a file rendered by the simulator, read back through :class:`Capture` as a real
     camera is. ``"FFV1"`` (default) is lossless, so a rendered dot keeps its sub-pixel centre;
-    ``"MJPG"`` is what most USB grabbers send.
+    ``"MJPG"`` is what most USB grabbers send. The frames go to a temporary file beside ``path``,
+    renamed to ``path`` by :meth:`close`; leaving the ``with`` block by an exception deletes it.
 
     Parameters
     ----------
     path : str or Path
-        ``.avi`` or ``.mkv``.
+        ``.avi`` or ``.mkv``, in an existing folder.
     fps : float
         Nominal frame rate (Hz) written in the file.
     size : tuple of int
@@ -278,8 +285,11 @@ class VideoFileWriter:
 
         check_capture_options(width=int(size[0]), height=int(size[1]), fps=fps, fourcc=fourcc)
         self.path, self.size = Path(path), (int(size[0]), int(size[1]))
-        self._w = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*fourcc), float(fps), self.size)
+        self._part = self.path.with_name(f"{self.path.stem}.part{self.path.suffix}")
+        self._w = cv2.VideoWriter(str(self._part), cv2.VideoWriter_fourcc(*fourcc), float(fps), self.size)
         if not self._w.isOpened():
+            self._w.release()
+            self._part.unlink(missing_ok=True)
             raise InputError(f"cannot write video {self.path} with fourcc {fourcc!r}: try 'MJPG' and .avi")
         self.n_frames = 0
 
@@ -296,10 +306,17 @@ class VideoFileWriter:
         self.n_frames += 1
 
     def close(self) -> None:
+        """Finish the file and rename it to ``path`` (idempotent)."""
         self._w.release()
+        if self._part.exists():
+            os.replace(self._part, self.path)
 
     def __enter__(self):
         return self
 
-    def __exit__(self, *exc) -> None:
-        self.close()
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:  # a failed write leaves no half-written video
+            self._w.release()
+            self._part.unlink(missing_ok=True)

@@ -767,8 +767,8 @@ def test_contracts(tmp_path):
         bm.solve_method("AX=BYC", acq, NOISE_FREE, "ml")
     with pytest.raises(InputError, match="motion must be"):
         bm.plan_segment(NOISE_FREE, lay, _perfect_tracker(), "tracker", 5, np.random.default_rng(0))
-    with pytest.raises(InputError, match="source must be 'recorded' or 'simulate'"):
-        bm.run(bm.Params(n_trials=1), source="live")
+    with pytest.raises(InputError, match="source must be one of"):
+        bm.run(bm.Params(n_trials=1), source="replay")
     with pytest.raises(InputError, match="rebuilds the recorded scene from the seed only"):
         bm.record_dataset(bm.Params(n_trials=3), tmp_path / "s")
     with pytest.raises(InputError, match="recorded session was made with other"):

@@ -294,11 +294,3 @@ def test_paper_000_live_refuses_a_real_tracker_without_a_camera(tmp_path):
     with pytest.raises(InputError, match=r"\['plate'\] missing"):
         ob.CameraSource(None, None, [], tool_names={"ems1": "a", "ems2": "b"})
 
-
-def test_paper_001_refuses_live_saying_what_a_live_source_would_need():
-    from endolab.experiments import board_motion as bm
-
-    with pytest.raises(InputError, match=r"no live source yet.*tracker polled at every capture.*'recorded'"):
-        bm.run(bm.Params(), "live")
-    with pytest.raises(InputError, match=r"got 'replay'$"):
-        bm.run(bm.Params(), "replay")

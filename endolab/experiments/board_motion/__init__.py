@@ -133,7 +133,11 @@ What this module simulates and computes (every choice the paper leaves open is s
   (:func:`record_dataset`: the tracker through the NDI emulator process, the real driver and the
   crash-safe Recorder; rendered and detected corners; the first :data:`RECORDED_TRIALS` trials and the
   evaluation sets of every layout), which the direct simulation reproduces to the BX reply's float32
-  quantisation (``tests/test_exp_board_motion.py``).
+  quantisation (``tests/test_exp_board_motion.py``). ``"live"`` records one layout from a real tracker
+  and camera (:mod:`.live`: :class:`LiveAcquisition` step by step, :func:`acquire_live` all of it; a
+  capture is one tracker poll of ``scope`` and ``gridmarker`` and one camera frame, taken on a trigger
+  or when the tools are still) into a session of the same format, read back by the recorded path; no
+  truth beside it. :func:`emulated_live` runs it through the NDI emulator and a rendered video file.
 * **Real data**: the Viking (tracked pattern: all three formulations) and NifTK (no pattern marker:
   AX = XB and AX = YB) sets, with pose-consistency residuals ``X^-1 A^-1 B Y`` (or ``X^-1 A^-1 Y``)
   against the measured ``T_cam_grid`` (mm, deg), in-sample and leave-one-out. These sets carry no image
@@ -147,7 +151,9 @@ Layout
 :mod:`.params` (``Params``, ``PUBLISHED``, ``LAYOUTS``, the layouts, the tracker, the relative views),
 :mod:`.simulation` (the motion script, the scenes, the corners, projected or rendered and detected, and
 the script measured: ``Acquisition``, ``Protocol``, ``simulate_protocol``), :mod:`.sources` (the
-recorded session, written and read; the emulator's scenes), :mod:`.equations` (Eq. 10 and 11),
+recorded session, written and read; the emulator's scenes), :mod:`.live` (one layout from a tracker and
+a camera, recorded) and :mod:`.live_emulated` (the same through the emulator and a rendered video),
+:mod:`.equations` (Eq. 10 and 11),
 :mod:`.calibration` (the camera calibration, the three formulations with each solver set, the trials
 scored, the mounting relabelled and swept), :mod:`.tables` (the summary and the t-tests, times, corners,
 the mechanism, the real data, the solver sets, the real scopes' mountings, the mounting sweep reduced),
@@ -183,6 +189,14 @@ from .findings import comparison_table as comparison_table
 from .findings import fidelity_items as fidelity_items
 from .findings import findings_table as findings_table
 from .findings import reading_table as reading_table
+from .live import PROTOCOL_TOOLS as PROTOCOL_TOOLS
+from .live import CaptureResult as CaptureResult
+from .live import LiveAcquisition as LiveAcquisition
+from .live import LiveStep as LiveStep
+from .live import acquire_live as acquire_live
+from .live import live_plan as live_plan
+from .live_emulated import ScriptedOperator as ScriptedOperator
+from .live_emulated import emulated_live as emulated_live
 from .params import CORNER_MODES as CORNER_MODES
 from .params import EVAL_TRIAL as EVAL_TRIAL
 from .params import LAYOUTS as LAYOUTS
@@ -206,6 +220,7 @@ from .params import mount_relabelling as mount_relabelling
 from .params import mounted_T_scope_cam as mounted_T_scope_cam
 from .params import relative_views as relative_views
 from .params import true_camera as true_camera
+from .run import SOURCES as SOURCES
 from .run import Results as Results
 from .run import params_dict as params_dict
 from .run import run as run

@@ -362,13 +362,16 @@ def score_trials(
     *,
     pixel_sigma_px: float | None = None,
     progress: bool = False,
+    solutions: dict | None = None,
 ) -> pd.DataFrame:
     """Every trial of every layout, solver set and method of a protocol: one row each (Fig. 6a's data).
 
     Each method solves the trial's acquisition of its own motion and is scored by Eq. 10/11 on both
-    evaluation sets (``eq11_px`` on its own motion's); X and Y are compared with the truth. A solve
-    that fails (a degenerate set, an ML that does not converge) gives a row with NaN errors and the
-    reason in ``error``.
+    evaluation sets (``eq11_px`` on its own motion's); X and Y are compared with the truth (NaN for a
+    live protocol, ``protocol.source == "live"``, which has none). A solve that fails (a degenerate set,
+    an ML that does not converge) gives a row with NaN errors and the reason in ``error``.
+    ``solutions``, if given, receives ``(layout, trial, solver, method) -> (X, Y)``: ``T_scope_cam`` and
+    ``T_gridmarker_grid`` (mm) in the marker frame of the solver's mounting.
     """
     rows = []
     keys = [
@@ -380,7 +383,7 @@ def score_trials(
         for solver in params.solvers:
             mount = solver_mount_deg(params, solver)
             T_mount = mount_relabelling(mount)
-            X_true = mounted_T_scope_cam(lay, T_mount)
+            X_true = None if protocol.source == "live" else mounted_T_scope_cam(lay, T_mount)
             ev = {m: mounted(protocol.acquisitions[(name, m, EVAL_TRIAL)], T_mount) for m in MOTIONS}
             for method in METHODS:
                 own = MOTION_OF[method]
@@ -404,6 +407,8 @@ def score_trials(
                     row.update(error=f"{type(exc).__name__}: {str(exc)[:100]}", eq11_px=np.nan)
                     rows.append(row)
                     continue
+                if solutions is not None:
+                    solutions[(name, trial, solver, method)] = (X, Y)
                 rows.append({**row, **scored(X, Y, ev, own, X_true, lay, params, camera)})
     return pd.DataFrame(rows)
 
@@ -413,7 +418,8 @@ def scored(
 ) -> dict:
     """Eq. 10/11 of ``(X, Y)`` on the evaluation sets ``ev`` (``{motion: Acquisition}``, in X's marker
     frame) of ``motions`` and the errors of X (against ``X_true``) and Y: the scores of a row of
-    :func:`score_trials` (``own``: the method's own motion, whose Eq. 11 is ``eq11_px``)."""
+    :func:`score_trials` (``own``: the method's own motion, whose Eq. 11 is ``eq11_px``). ``X_true``
+    None (no truth: a live protocol): the errors of X and Y are NaN."""
     P = params.board.points_grid
     row = {}
     for m in motions:
@@ -430,6 +436,8 @@ def scored(
         if m == own:
             row["eq11_invalid_points"] = int((~np.isfinite(uv).all(-1)).sum())
     row["eq11_px"] = row[f"eq11_{own}_eval_px"]
+    if X_true is None:
+        return {**row, "X_rot_err_deg": np.nan, "X_trans_err_mm": np.nan, "Y_trans_err_mm": np.nan}
     row["X_rot_err_deg"] = float(se3.rot_err_deg(X, X_true))
     row["X_trans_err_mm"] = float(se3.trans_err_mm(X, X_true))
     row["Y_trans_err_mm"] = float(se3.trans_err_mm(Y, lay.T_gridmarker_grid))

@@ -61,7 +61,7 @@ def comparison_table(
                     "claim": f"{name}: AX=BYC has the smallest spread (no peaks)",
                     "paper": "yes",
                     "solver": solver,
-                    "ours": "yes" if s.idxmin() == "AX=BYC" else f"no, {s.idxmin()}",
+                    "ours": _smallest_spread(s),
                 }
             )
             gain[name] = min(m["AX=XB"], m["AX=YB"]) - m["AX=BYC"]
@@ -76,7 +76,10 @@ def comparison_table(
     if times is not None and len(times):
         mean = times.groupby("motion")["time_s"].mean()
         mb, me = mean.get("board", np.nan), mean.get("endoscope", np.nan)
-        ours = f"{mb:.0f} vs {me:.0f} (motion script, not people)"
+        live = "source" in times and (times["source"] == "live").all()
+        ours = (
+            f"{mb:.0f} vs {me:.0f} ({'measured, this live session' if live else 'motion script, not people'})"
+        )
     else:
         ours = "not simulated (came from volunteers)"
     rows.append(
@@ -89,6 +92,13 @@ def comparison_table(
         }
     )
     return pd.DataFrame(rows)
+
+
+def _smallest_spread(std: pd.Series) -> str:
+    """Whether AX = BYC has the smallest standard deviation of Eq. 11 (by method); unknown from one trial."""
+    if std.isna().all():
+        return "not known (one trial per method)"
+    return "yes" if std.idxmin() == "AX=BYC" else f"no, {std.idxmin()}"
 
 
 # --------------------------------------------------------------------------------------------------

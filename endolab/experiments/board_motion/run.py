@@ -1,12 +1,15 @@
 """Paper 001 end to end: calibrating a tracked endoscope by moving the board (AX = BYC) or the endoscope.
 
 The whole run (:func:`run`, :class:`Results`); the package docstring describes the experiment. The
-recorded session is made by ``endolab record-dataset 001`` (:func:`~.sources.record_dataset`).
+recorded session is made by ``endolab record-dataset 001`` (:func:`~.sources.record_dataset`); a live
+run records one layout from a tracker and a camera (:func:`~.live.acquire_live`) into a session read
+back the same way.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import inspect
 from dataclasses import asdict, dataclass, field
 
 import pandas as pd
@@ -16,9 +19,10 @@ from ...camera import CameraModel
 from ...errors import InputError
 from .calibration import calibrate_intrinsics, pixel_sigma_from, score_trials
 from .findings import comparison_table
+from .live import acquire_live, live_params
 from .params import Params, make_tracker
 from .simulation import Protocol, simulate_protocol
-from .sources import load_session
+from .sources import RecordedSession, load_session
 from .tables import (
     acquisition_time_table,
     corner_error_table,
@@ -30,10 +34,18 @@ from .tables import (
     ttest_table,
 )
 
+SOURCES = ("recorded", "live", "simulate")
+"""The sources :func:`run` takes."""
+
 
 @dataclass
 class Results:
-    """Everything :func:`run` computes (tables are pandas DataFrames)."""
+    """Everything :func:`run` computes (tables are pandas DataFrames).
+
+    ``solutions``: ``(layout, trial, solver, method) -> (T_scope_cam, T_gridmarker_grid)`` (mm) of every
+    solve, in the marker frame of the solver's mounting (a live run: the tracker's own). ``session``:
+    the session folder read (``"recorded"``, ``"live"``), else ``""``.
+    """
 
     params: Params
     camera_rms_px: float
@@ -52,6 +64,8 @@ class Results:
     pose_times: pd.DataFrame = field(default_factory=pd.DataFrame)
     corner_errors: pd.DataFrame = field(default_factory=pd.DataFrame)
     pixel_sigma_px: float = float("nan")
+    solutions: dict = field(default_factory=dict)
+    session: str = ""
 
 
 _ANALYSIS_FIELDS = {
@@ -82,44 +96,68 @@ def _session_params(params: Params, recorded: Params) -> Params:
 
 
 def run(
-    params: Params | None = None, source: str = "simulate", *, session=None, progress: bool = False
+    params: Params | None = None,
+    source: str = "simulate",
+    *,
+    session=None,
+    progress: bool = False,
+    live: dict | None = None,
 ) -> Results:
     """The whole experiment from ``source``.
 
     Parameters
     ----------
     params : Params, optional
-    source : {"simulate", "recorded"}
+    source : {"simulate", "recorded", "live"}
         ``"simulate"``: the protocol simulated directly (``params.n_trials`` trials, ``params.corners``).
         ``"recorded"``: the session ``session`` (default ``data/board_motion_001``): its camera
         calibration views, its first ``min(params.n_trials, 8)`` trials and evaluation sets, and the
         acquisition times from its host timestamps; its scene parameters must equal ``params``' (the
         analysis ones, solvers, methods, layouts, ``n_trials``, the marker frame's mounting
         ``scope_mount_deg``, are taken from ``params``: the session's poses are relabelled to it,
-        :func:`~.calibration.mounted`).
+        :func:`~.calibration.mounted`). ``session`` may also be a live session (below): it is analysed
+        with its own layout and counts, the analysis fields from ``params``.
+        ``"live"``: one layout recorded now from a tracker and a camera, ``live`` passed to
+        :func:`~.live.acquire_live` (``tracker``: a URL or a tracker source, ``tools``, ``tool_names``,
+        ``camera``: an index, file or URL, ``camera_options``, ``layout``, ``out``, ``trigger``,
+        ``feedback``, ``still``, ``timeout_s``; :func:`~.live_emulated.emulated_live` gives those of the
+        NDI emulator and a rendered video), then read back as ``"recorded"`` reads a session. Several
+        layouts in one live run are not supported.
     session : str or Path, optional
+        ``"recorded"`` only.
     progress : bool
         tqdm bars on the long loops.
+    live : dict, optional
+        ``"live"`` only: the keywords of :func:`~.live.acquire_live`.
 
     Returns
     -------
     Results
     """
     params = Params() if params is None else params
+    if source not in SOURCES:
+        raise InputError(f"source must be one of {list(SOURCES)}; got {source!r}")
+    if live is not None and source != "live":
+        raise InputError(f"live= is for source='live'; got source={source!r}")
+    if session is not None and source != "recorded":
+        raise InputError(f"session= is for source='recorded'; got source={source!r}")
     if source == "simulate":
         cal = calibrate_intrinsics(params)
         proto = simulate_protocol(params, camera=cal.camera, progress=progress)
-    elif source == "recorded":
+    else:
+        if source == "live":
+            session = acquire_live(params, **_live_options(live))
         rs = load_session(session)
-        params = _session_params(params, rs.params)
+        params = _recording_params(params, rs)
         cal = rs.calibrate()
         proto = rs.protocol(
             cal.camera, trials=range(min(params.n_trials, len(rs.trials))), layouts=params.layouts
         )
-    else:
-        raise InputError(_refusal(source))
     sigma = pixel_sigma_from(cal)
-    trials = score_trials(params, proto, cal.camera, pixel_sigma_px=sigma, progress=progress)
+    solutions = {}
+    trials = score_trials(
+        params, proto, cal.camera, pixel_sigma_px=sigma, progress=progress, solutions=solutions
+    )
     summary = summary_table(trials)
     tt = ttest_table(trials, params.alpha)
     tt_truth = ttest_table(trials, params.alpha, column="X_trans_err_mm")
@@ -143,23 +181,32 @@ def run(
         pose_time_table(proto),
         corner_error_table(proto),
         sigma,
+        solutions,
+        "" if source == "simulate" else str(rs.path),
     )
 
 
-def _refusal(source) -> str:
-    """Why ``source`` is refused; for ``"live"``, what a live paper-001 source still lacks."""
-    msg = f"source must be 'recorded' or 'simulate'; got {source!r}"
-    if source != "live":
-        return msg
-    return (
-        f"{msg}: paper 001 has no live source yet. One would need, for each layout (1-3) and each of "
-        "params.n_trials trials, a tracker polled at every capture of the endoscope-motion and "
-        "board-motion acquisitions (tools of the board, the scope and the reference, as recording_scene "
-        "names them), one camera frame per capture with its checkerboard corners detected, and "
-        "params.n_intrinsic_views camera-calibration views; endolab drives none of that from a tracker URL "
-        "and a camera for this paper. Use source='recorded' (data/board_motion_001, recorded through the "
-        "NDI emulator) or source='simulate'"
-    )
+def _recording_params(params: Params, rs: RecordedSession) -> Params:
+    """The parameters a session is analysed with: a scripted recording's checked against ``params``
+    (:func:`_session_params`); a live session's own, with ``params``' analysis fields but its layout."""
+    if rs.live is None:
+        return _session_params(params, rs.params)
+    keep = {n: getattr(params, n) for n in _ANALYSIS_FIELDS - {"corners", "layouts"}}
+    return live_params(dataclasses.replace(rs.params, **keep), rs.live["layout"])
+
+
+def _live_options(live) -> dict:
+    """``live`` checked: a dict of :func:`~.live.acquire_live`'s keywords."""
+    allowed = [p for p in inspect.signature(acquire_live).parameters if p != "params"]
+    if not isinstance(live, dict):
+        raise InputError(
+            f"source='live' needs live={{...}}: the tracker (URL or source), the camera, out and the "
+            f"other keywords of acquire_live {allowed}; got {live!r}"
+        )
+    unknown = sorted(set(live) - set(allowed))
+    if unknown:
+        raise InputError(f"live has unknown keys {unknown}; use {allowed}")
+    return live
 
 
 def params_dict(params: Params) -> dict:

@@ -2,17 +2,17 @@
 :func:`record_dataset` (the protocol through the NDI emulator process, the driver and the Recorder) and
 read back by :func:`load_session` (:class:`RecordedSession`); the recording's parameters
 (:func:`dataset_params`) and the scenes the emulator plays (:func:`recording_scene`). The
-``"simulate"`` source is :func:`~.simulation.simulate_protocol`. Paper 001 has no live source yet:
-:func:`~.run.run` refuses ``"live"`` and says what one would need (per layout and trial, a tracker
-polled at every capture of both motions' acquisitions and a camera frame per capture, plus the
-camera-calibration views; papers 000 and 002 take a real camera and tracker).
+``"simulate"`` source is :func:`~.simulation.simulate_protocol`. The ``"live"`` source
+(:mod:`.live`) records one layout from a tracker and a camera into a session of the same format, which
+:func:`load_session` reads back by the same code (:attr:`RecordedSession.live`: no script and no truth
+beside it).
 """
 
 from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -24,8 +24,9 @@ from ...io.datasets import dataset_folder
 from ...io.session import Recorder, Session, session_size_bytes
 from ...sim.scene import SimScene
 from .calibration import calibrate_views
-from .params import EVAL_TRIAL, LAYOUTS, RECORDED_TRIALS, Params, make_tracker
+from .params import EVAL_TRIAL, LAYOUTS, MOTIONS, RECORDED_TRIALS, Params, make_tracker
 from .simulation import (
+    CaptureTruth,
     Protocol,
     corner_views,
     intrinsic_views,
@@ -319,16 +320,22 @@ class RecordedCaptures:
 class RecordedSession:
     """A session folder written by :func:`record_dataset`, read back.
 
+    A live session (:func:`~.live.acquire_live`) has the same structure for its one layout: its
+    captures are the tracker's polls and the camera's frames as taken, with no script and no truth.
+
     Attributes
     ----------
     path : Path
     params : Params
         The recording's parameters (from the manifest).
     manifest : dict
-    intrinsic_uv : numpy.ndarray, shape (30, 20, 2)
+    intrinsic_uv : numpy.ndarray, shape (V, 20, 2)
         Corners of the camera-calibration views (px; NaN rows: not detected).
     captures : dict
         ``(layout, motion, trial) -> RecordedCaptures``.
+    retakes : dict
+        A live session's captures refused and taken again: ``(layout, motion, trial) ->
+        {"not_tracked": n, "not_detected": n}`` (empty for a scripted recording).
     """
 
     path: Path
@@ -336,10 +343,16 @@ class RecordedSession:
     manifest: dict
     intrinsic_uv: np.ndarray
     captures: dict
+    retakes: dict = field(default_factory=dict)
 
     @property
     def trials(self) -> list[int]:
         return sorted({k[2] for k in self.captures if k[2] >= 0})
+
+    @property
+    def live(self) -> dict | None:
+        """A live session's ``{"layout": ..., "tool_names": ...}`` (manifest), None for a scripted one."""
+        return self.manifest["board_motion"].get("live")
 
     def calibrate(self):
         """Zhang's camera calibration from the recorded calibration views (a CameraCalibration)."""
@@ -349,11 +362,14 @@ class RecordedSession:
         """The recorded acquisitions (PnP with ``camera``), with the truth of the script beside them.
 
         The truth is not in the session: the script is rebuilt from the recording's parameters (the
-        same plan the emulator played) and checked against the recorded frame numbers.
+        same plan the emulator played) and checked against the recorded frame numbers. A live session
+        (:attr:`live`) has neither: its protocol (``source="live"``) has no segments and NaN truth.
         """
         params = self.params
         trials = self.trials if trials is None else [k for k in trials if k in self.trials]
         layouts = params.layouts if layouts is None else layouts
+        if self.live is not None:
+            return self._live_protocol(camera, trials, layouts)
         tracker = make_tracker(params)
         acqs, segs, times, losses = {}, {}, {}, {}
         for name in layouts:
@@ -380,6 +396,40 @@ class RecordedSession:
                 losses[key] = {"abandoned_not_tracked": seg.n_attempts - seg.n_captures, **lost}
         return Protocol("recorded", params, acqs, segs, times, losses)
 
+    def _live_protocol(self, camera: CameraModel, trials, layouts) -> Protocol:
+        """The acquisitions of a live session, as taken (PnP with ``camera``; no truth, no script)."""
+        params = self.params
+        want = [(name, m, k) for name in layouts for k in (EVAL_TRIAL, *trials) for m in MOTIONS]
+        missing = [k for k in want if k not in self.captures]
+        if missing:
+            raise InputError(
+                f"{self.path}: the live session has no acquisition {missing[0]} ({len(missing)} missing): it "
+                "was stopped before its protocol was complete, or was taken for another layout; record the "
+                "rest, or analyse the layouts and trials it has"
+            )
+        acqs, times, losses = {}, {}, {}
+        for key in want:
+            c = self.captures[key]
+            nan = np.full((len(c.uv), 4, 4), np.nan)
+            acq, lost = measured_acquisition(
+                params,
+                key[1],
+                c.T_tracker_scope,
+                c.T_tracker_gridmarker,
+                c.uv,
+                camera,
+                CaptureTruth(nan, nan, nan),
+                c.t_s,
+            )
+            retaken = self.retakes.get(key, {})
+            acqs[key], times[key] = acq, c.t_s
+            losses[key] = {
+                "abandoned_not_tracked": retaken.get("not_tracked", 0),
+                "retaken_not_detected": retaken.get("not_detected", 0),
+                **lost,
+            }
+        return Protocol("live", params, acqs, {}, times, losses)
+
     def still(self, name: str = "capture") -> np.ndarray:
         """A stored PNG still (``"capture"``: the first evaluation image of layout 1, moving the board;
         ``"intrinsics"``: the first calibration view), uint8."""
@@ -399,31 +449,37 @@ def example_capture(session=None) -> tuple[np.ndarray, np.ndarray]:
     return rs.still("capture"), rs.captures[("layout 1", "board", EVAL_TRIAL)].uv[0]
 
 
-def _layout_captures(s: Session, name: str, dev: str, k: int) -> dict:
+def _layout_captures(s: Session, name: str, dev: str, k: int, tools: dict | None = None):
     """``(layout, motion, trial) -> RecordedCaptures`` of one layout's device, from its events (the
-    tracker frames replayed by :func:`endolab.acquire.recorded_frames`, by ``seq``)."""
+    tracker frames replayed by :func:`endolab.acquire.recorded_frames`, by ``seq``), and the retakes
+    ``(layout, motion, trial) -> {"not_tracked": n, "not_detected": n}``. ``tools``: the protocol's
+    tools ``scope`` and ``gridmarker`` -> their names in the session (default: those names)."""
     from ...acquire import recorded_frames
 
+    scope, board = (tools or {}).get("scope", "scope"), (tools or {}).get("gridmarker", "gridmarker")
     frames = recorded_frames(s, dev)
-    start, rows = {}, {}
+    start, rows, retakes = {}, {}, {}
     for e in s.events(dev):
         d = e.get("detail", {})
         if e.get("type") == "board_motion_segment":
             start[(d["motion"], d["trial"])] = e["t_ns"]
         elif e.get("type") == "board_motion_capture":
             rows.setdefault((d["motion"], d["trial"]), []).append((e["t_ns"], d))
+        elif e.get("type") == "board_motion_retake" and d.get("motion") != "camera":
+            count = retakes.setdefault((name, d["motion"], d["trial"]), {"not_tracked": 0, "not_detected": 0})
+            count["not_tracked" if d["not_tracked"] else "not_detected"] += 1
     captures = {}
     for (motion, trial), caps in rows.items():
         f = [frames[d["seq"]] for _, d in caps]
         captures[(name, motion, trial)] = RecordedCaptures(
-            np.array([fr.pose("scope") for fr in f]),
-            np.array([fr.pose("gridmarker") for fr in f]),
+            np.array([fr.pose(scope) for fr in f]),
+            np.array([fr.pose(board) for fr in f]),
             _uv_array([d["uv"] for _, d in caps], k),
             np.array([(t - start[(motion, trial)]) * 1e-9 for t, _ in caps]),
             np.array([d["frame"] for _, d in caps], dtype=np.int64),
-            np.array([int(fr.frame[fr.index("scope")]) for fr in f], dtype=np.int64),
+            np.array([int(fr.frame[fr.index(scope)]) for fr in f], dtype=np.int64),
         )
-    return captures
+    return captures, retakes
 
 
 def default_session_path() -> Path:
@@ -441,7 +497,10 @@ def load_session(path=None) -> RecordedSession:
     params = Params(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in meta["params"].items()})
     k = params.board_cols * params.board_rows
     intrinsic = _uv_array(s.read_json("intrinsic_views.json")["uv"], k)
-    captures = {}
+    tools = (meta.get("live") or {}).get("tool_names")
+    captures, retakes = {}, {}
     for name, dev in meta["layouts"].items():
-        captures.update(_layout_captures(s, name, dev, k))
-    return RecordedSession(path, params, s.manifest, intrinsic, captures)
+        c, r = _layout_captures(s, name, dev, k, tools)
+        captures.update(c)
+        retakes.update(r)
+    return RecordedSession(path, params, s.manifest, intrinsic, captures, retakes)

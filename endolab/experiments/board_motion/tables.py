@@ -154,17 +154,20 @@ def corner_error_table(protocol: Protocol) -> pd.DataFrame:
 
     Compares each acquisition's corners with the projection of the 20 board points at the true
     ``T_cam_grid`` through the true camera: for projected corners this returns the assumed noise;
-    for rendered and detected corners it measures the renderer-plus-detector chain.
+    for rendered and detected corners it measures the renderer-plus-detector chain. Empty for a protocol
+    without truth (live).
     """
     P = protocol.params.board.points_grid
     cam = true_camera()
     rows = []
     for (name, motion, trial), acq in protocol.acquisitions.items():
-        if not len(acq):
+        if not len(acq) or not np.isfinite(acq.T_cam_grid_true).all():
             continue
         true = np.array([project_points(se3.transform_points(V, P), cam) for V in acq.T_cam_grid_true])
         e = (acq.uv - true).reshape(-1, 2)
         rows.append({"layout": name, "motion": motion, "trial": trial, "e": e[np.isfinite(e).all(1)]})
+    if not rows:
+        return pd.DataFrame()
     out = []
     for (name, motion), d in pd.DataFrame(rows).groupby(["layout", "motion"], sort=False):
         e = np.concatenate(list(d["e"]))

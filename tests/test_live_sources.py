@@ -293,4 +293,3 @@ def test_paper_000_live_refuses_a_real_tracker_without_a_camera(tmp_path):
         ob.run(ob.Params(), "simulate", camera=CaptureVideoSource(0))
     with pytest.raises(InputError, match=r"\['plate'\] missing"):
         ob.CameraSource(None, None, [], tool_names={"ems1": "a", "ems2": "b"})
-

@@ -272,7 +272,7 @@ class VideoFileWriter:
     Parameters
     ----------
     path : str or Path
-        ``.avi`` or ``.mkv``, in an existing folder.
+        ``.avi`` or ``.mkv`` (its folder is created if missing).
     fps : float
         Nominal frame rate (Hz) written in the file.
     size : tuple of int
@@ -285,6 +285,7 @@ class VideoFileWriter:
 
         check_capture_options(width=int(size[0]), height=int(size[1]), fps=fps, fourcc=fourcc)
         self.path, self.size = Path(path), (int(size[0]), int(size[1]))
+        self.path.parent.mkdir(parents=True, exist_ok=True)
         self._part = self.path.with_name(f"{self.path.stem}.part{self.path.suffix}")
         self._w = cv2.VideoWriter(str(self._part), cv2.VideoWriter_fourcc(*fourcc), float(fps), self.size)
         if not self._w.isOpened():

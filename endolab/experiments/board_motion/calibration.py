@@ -459,7 +459,8 @@ def score_mountings(
     of each layout (default ``params.n_trials``). At each mounting
     (:func:`~.params.mount_relabelling`) the same acquisitions are relabelled (:func:`mounted`), solved by
     each ``(formulation, closed form)`` of ``forms`` and scored by Eq. 11 on
-    the evaluation set of the formulation's own motion, X against the truth in that frame. A closed form
+    the evaluation set of the formulation's own motion, X against the truth in that frame (NaN for a live
+    protocol, which has none). A closed form
     whose answer does not depend on the marker frame gives the same numbers at every mounting (to
     rounding); Tsai-Lenz's parametrisation of ``R_X`` by ``tan(theta / 2) n`` is singular at 180 deg.
 
@@ -478,7 +479,7 @@ def score_mountings(
         for trial in (k for k in protocol.trials(name) if k < (n_trials or params.n_trials)):
             for mount in mounts:
                 T_mount = mount_relabelling(mount)
-                X_true = mounted_T_scope_cam(lay, T_mount)
+                X_true = None if protocol.source == "live" else mounted_T_scope_cam(lay, T_mount)
                 ev = {m: mounted(protocol.acquisitions[(name, m, EVAL_TRIAL)], T_mount) for m in MOTIONS}
                 for method, form in forms:
                     own = MOTION_OF[method]

@@ -199,6 +199,8 @@ def _p(ttests: pd.DataFrame, layout: str, other: str, solver: str | None = None)
 
 def _judge_consistency(ev: Evidence, solver: str) -> tuple[str, str]:
     sm = ev.summary[ev.summary.solver == solver]
+    if sm["eq11_std_px"].isna().all():
+        return "not testable", f"{ev.label}: one trial per method, no spread to compare"
     smallest = [
         d.set_index("method")["eq11_std_px"].idxmin() == "AX=BYC" for _, d in sm.groupby("layout", sort=False)
     ]

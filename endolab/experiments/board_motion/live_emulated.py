@@ -129,7 +129,7 @@ def emulated_live(params: Params, folder, *, layout: str | None = None) -> dict:
         ``n_eval_poses`` <= 50) and ``seed`` (the scene's); its board and image size must be the
         recorded session's.
     folder : str or Path
-        An existing folder: the video file (``scope.avi``) goes there, and the live session.
+        The folder of the video file (``scope.avi``, created) and of the live session.
     layout : str, optional
         Default: ``params.layouts`` if it names one.
 

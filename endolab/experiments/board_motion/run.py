@@ -20,7 +20,7 @@ from ...errors import InputError
 from .calibration import calibrate_intrinsics, pixel_sigma_from, score_trials
 from .findings import comparison_table
 from .live import acquire_live, live_params
-from .params import Params, make_tracker
+from .params import LAYOUTS, Params, make_tracker
 from .simulation import Protocol, simulate_protocol
 from .sources import RecordedSession, load_session
 from .tables import (
@@ -44,7 +44,8 @@ class Results:
 
     ``solutions``: ``(layout, trial, solver, method) -> (T_scope_cam, T_gridmarker_grid)`` (mm) of every
     solve, in the marker frame of the solver's mounting (a live run: the tracker's own). ``session``:
-    the session folder read (``"recorded"``, ``"live"``), else ``""``.
+    the session folder read (``"recorded"``, ``"live"``), else ``""``. ``movement`` is simulated (Fig. 4's
+    mechanism): of the run's layouts, and of the paper's three for a live run of one.
     """
 
     params: Params
@@ -171,7 +172,7 @@ def run(
         summary,
         tt,
         tt_truth,
-        movement_table(params, tracker),
+        movement_table(_mechanism_params(params, source), tracker),
         real_data_table(params),
         comparison_table(summary, tt, float(cal.rms_px), times),
         layout_table(params),
@@ -184,6 +185,12 @@ def run(
         solutions,
         "" if source == "simulate" else str(rs.path),
     )
+
+
+def _mechanism_params(params: Params, source: str) -> Params:
+    """The parameters of the simulated mechanism of Fig. 4 (:func:`~.tables.movement_table`): the run's;
+    for a live run of one layout, the paper's three layouts all the same (the table is simulated)."""
+    return dataclasses.replace(params, layouts=tuple(LAYOUTS)) if source == "live" else params
 
 
 def _recording_params(params: Params, rs: RecordedSession) -> Params:

@@ -149,12 +149,27 @@ def pose_time_table(protocol: Protocol) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+_CORNER_ERROR_COLUMNS = (
+    "layout",
+    "motion",
+    "n_views",
+    "n_corners",
+    "corners_missing",
+    "rms_per_axis_px",
+    "bias_u_px",
+    "bias_v_px",
+    "max_px",
+    "n_views_not_detected",
+    "corners",
+)
+
+
 def corner_error_table(protocol: Protocol) -> pd.DataFrame:
     """The corners against the truth: RMS per axis, bias and maximum (px), per layout and motion.
 
     Compares each acquisition's corners with the projection of the 20 board points at the true
     ``T_cam_grid`` through the true camera: for projected corners this returns the assumed noise;
-    for rendered and detected corners it measures the renderer-plus-detector chain. Empty for a protocol
+    for rendered and detected corners it measures the renderer-plus-detector chain. No rows for a protocol
     without truth (live).
     """
     P = protocol.params.board.points_grid
@@ -167,7 +182,7 @@ def corner_error_table(protocol: Protocol) -> pd.DataFrame:
         e = (acq.uv - true).reshape(-1, 2)
         rows.append({"layout": name, "motion": motion, "trial": trial, "e": e[np.isfinite(e).all(1)]})
     if not rows:
-        return pd.DataFrame()
+        return pd.DataFrame(columns=list(_CORNER_ERROR_COLUMNS))
     out = []
     for (name, motion), d in pd.DataFrame(rows).groupby(["layout", "motion"], sort=False):
         e = np.concatenate(list(d["e"]))

@@ -296,6 +296,28 @@ def test_run_live_says_what_it_needs_and_what_stays_unsupported(tmp_path):
 # ---- the whole live run: the NDI emulator and a rendered video, through the live code path --------------
 
 
+def _check_within_bound(res, rs, params, solvers) -> None:
+    """Each calibration of ``solvers`` within 3 times its Cramer-Rao bound (the data sheet's tracker noise,
+    the corner noise the camera calibration implies) of the simulated truth. Tsai is at its singular
+    point in the emulator's marker frame, Rx(180 deg), and Li's camera-left system mixes units: endolab's
+    closed forms and ML are the ones a bound speaks for."""
+    lay, cal = bm.build_layout(bm.dataset_params(params.seed), "layout 1"), rs.calibrate()
+    sigma = bm.pixel_sigma_from(cal)
+    proto = rs.protocol(cal.camera, trials=[0])
+    for method in bm.METHODS:
+        acq = proto.acquisitions[("layout 1", bm.MOTION_OF[method], 0)]
+        bound = x_bound(
+            method, acq.T_tracker_scope, acq.T_tracker_gridmarker, lay,
+            corner_observations(params, acq.uv, cal.camera, sigma),
+            scope_noise=tracker_pose_noise(GENERIC_SCOPE_TOOL, acq.T_tracker_scope),
+            gridmarker_noise=tracker_pose_noise(GENERIC_4_MARKER_TOOL, acq.T_tracker_gridmarker),
+        )  # fmt: skip
+        for solver in solvers:
+            X = res.solutions[("layout 1", 0, solver, method)][0]
+            assert float(se3.trans_err_mm(X, lay.T_scope_cam)) < 3 * bound.X_trans_rmse_mm, (solver, method)
+            assert float(se3.rot_err_deg(X, lay.T_scope_cam)) < 3 * bound.X_rot_rmse_deg, (solver, method)
+
+
 @pytest.mark.slow
 def test_paper_001_live_through_the_emulator_and_a_rendered_video_recovers_the_truth(tmp_path):
     """The emulator plays the recorded session's scene of layout 1; the camera is an FFV1 file of the
@@ -318,29 +340,44 @@ def test_paper_001_live_through_the_emulator_and_a_rendered_video_recovers_the_t
         idx = [list(seg.tracker_frame).index(k) for k in planned]
         np.testing.assert_array_equal(c.device_frame, planned)  # each poll at its planned frame
         A, B = bm.measure_direct(scene, seg)
-        assert (
-            np.abs(c.T_tracker_scope - A[idx]).max() < 2e-4
-            and np.abs(c.T_tracker_gridmarker - B[idx]).max() < 2e-4
-        )
+        assert np.abs(c.T_tracker_scope - A[idx]).max() < 2e-4  # mm: the BX reply's float32
+        assert np.abs(c.T_tracker_gridmarker - B[idx]).max() < 2e-4
         true = [project_points(se3.transform_points(V, P), bm.true_camera()) for V in
                 bm.segment_truth(scene, seg).T_cam_grid[idx]]  # fmt: skip
         e = c.uv - np.array(true)
         assert np.nanmax(np.abs(e)) < 0.5 and np.isfinite(e).mean() > 0.95  # px: each image is its pose's
 
-    lay, cal = bm.build_layout(scripted, "layout 1"), rs.calibrate()
-    sigma = bm.pixel_sigma_from(cal)
-    proto = rs.protocol(cal.camera, trials=[0])
-    for method in bm.METHODS:
-        acq = proto.acquisitions[("layout 1", bm.MOTION_OF[method], 0)]
-        bound = x_bound(
-            method, acq.T_tracker_scope, acq.T_tracker_gridmarker, lay,
-            corner_observations(params, acq.uv, cal.camera, sigma),
-            scope_noise=tracker_pose_noise(GENERIC_SCOPE_TOOL, acq.T_tracker_scope),
-            gridmarker_noise=tracker_pose_noise(GENERIC_4_MARKER_TOOL, acq.T_tracker_gridmarker),
-        )  # fmt: skip
-        # endolab's closed forms and ML (Tsai is at its singular point in the emulator's marker frame,
-        # Rx(180 deg); Li's camera-left system mixes units)
-        for solver in ("endolab", "ml"):
-            X = res.solutions[("layout 1", 0, solver, method)][0]
-            assert float(se3.trans_err_mm(X, lay.T_scope_cam)) < 3 * bound.X_trans_rmse_mm, (solver, method)
-            assert float(se3.rot_err_deg(X, lay.T_scope_cam)) < 3 * bound.X_rot_rmse_deg, (solver, method)
+    _check_within_bound(res, rs, params, ("endolab", "ml"))
+
+
+@pytest.mark.slow
+def test_paper_001_live_from_a_tracker_url_with_its_own_tool_names(tmp_path):
+    """The branch of a real device: the tracker by URL (the emulator process on TCP), its tools' .rom files
+    given by path under the user's names, mapped to the protocol's by tool_names."""
+    from endolab.io.emulator_process import EmulatorProcess
+
+    params = bm.Params(seed=2017, n_trials=1, n_intrinsic_views=12, n_eval_poses=10, n_poses=15)
+    live = bm.emulated_live(params, tmp_path, layout="layout 1")
+    frames = live["trigger"].frames
+    scenario = {
+        "scene": bm.EMULATOR_SCENES["layout 1"],
+        "seed": 2017,
+        "clock": {"mode": "virtual", "scale": 1e3},
+    }
+    emu = EmulatorProcess("spectra", "tcp:0", scenario=scenario, seed=2017)
+
+    def operator(step):  # the script's instant of each capture, on the emulator's virtual clock
+        if step.kind != "camera":
+            now = float(emu.control("get_state")["t_s"])
+            emu.control("advance", dt_s=(frames[(step.kind, step.trial)][step.i] + 0.5) / 60.0 - now)
+
+    names = {"scope": "Scope-A", "gridmarker": "Board-B"}
+    tools = {"Scope-A": emu.roms["scope"], "Board-B": emu.roms["gridmarker"]}
+    try:
+        live.update(tracker=emu.url, tools=tools, tool_names=names, trigger=operator)
+        res = bm.run(params, "live", live=live)
+    finally:
+        emu.close()
+    rs = bm.load_session(res.session)
+    assert rs.manifest["devices"]["ndi0"]["source"] == "live" and rs.live["tool_names"] == names
+    _check_within_bound(res, rs, params, ("endolab", "ml"))

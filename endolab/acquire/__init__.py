@@ -6,7 +6,8 @@ TrackerSource, LiveTrackerSource(url, tools), EmulatedTrackerSource(device, scen
 ReplayTrackerSource(session, mode="asfast"|"realtime", speed=1.0),
 recorded_frames(session, dev) -> {seq: frame}
 VideoSource, VideoFrame, CaptureVideoSource(index|file|url), SimulatedVideoSource(render, fps),
-ReplayVideoSource(session, cam)
+ReplayVideoSource(session, cam); VideoSource.read_latest() for a capture on demand
+StillDetector(tools, window_s=..., max_mm=...), poll_until_still(tracker, detector): hands-free capture
 PlusFileTrackerSource(path, names={"ProbeToReference": "scope"}), PlusFileVideoSource(path): a PLUS
 sequence file (.seq.mha, .seq.nrrd ...) replayed; export_session_plus(session, path, cam=...) and
 session_from_plus_file(path, root) convert losslessly (images: the session's JPEG)
@@ -41,6 +42,7 @@ from .sources import (
     recorded_frames,
 )
 from .stereo import SplitVideoSource, StereoVideoSource, split_frame
+from .still import StillDetector, poll_until_still
 from .video import CaptureVideoSource, ReplayVideoSource, SimulatedVideoSource, VideoFrame, VideoSource
 
 __all__ = [
@@ -61,6 +63,8 @@ __all__ = [
     "SplitVideoSource",
     "StereoVideoSource",
     "split_frame",
+    "StillDetector",
+    "poll_until_still",
     "measure_alignment",
     "AlignmentReport",
     "StreamTiming",

@@ -6,7 +6,8 @@ Rows:
   paper reports < 0.5 s in C++) and its centre RMSE against the Cramer-Rao bound, split into the
   in-plane and the axial component, beside the geometric fit and RANSAC + geometric fit;
 * a progressive invariant-point update (paper 002) with 100 frames in the buffer: CPU time per frame
-  (target <= 3 ms);
+  with the default Cauchy loss and with the linear loss (target <= 3 ms), beside the time measured
+  before the solver's kernel was streamlined (``before_cpu_ms``, commit eb7827f, same estimates);
 * invariant-point ML RMSE over the bound (target <= 1.1x, 200 trials), beside the paper's unweighted
   least squares;
 * pivot calibration RMSE over the bound for the algebraic, sphere and weighted (ML) methods.
@@ -66,22 +67,34 @@ def _circle_rows(n_trials: int, rng) -> list[dict]:
     return rows
 
 
-def _progressive_row(rng) -> dict:
+# ms per frame of the progressive update at commit eb7827f, before its LM kernel lost the work that
+# did not feed an iteration (same machine, same function, interleaved with the new code; the estimates
+# are bit for bit the same, tests/test_progressive_reference.py)
+_PROGRESSIVE_BEFORE_MS = {"cauchy": 1.56, "linear": 0.64}
+
+
+def _progressive_rows(rng) -> list[dict]:
     s = invariant_point_scene(rng, 130)
-    prog = ProgressiveInvariantPoint()
-    for T, p in zip(s.T_tracker_scope[:100], s.p_cam_point[:100], strict=True):
-        prog.add(T, p)
-    ts = []
-    for T, p in zip(s.T_tracker_scope[100:], s.p_cam_point[100:], strict=True):
-        t0 = time.process_time()
-        prog.add(T, p)
-        ts.append(time.process_time() - t0)
-    return {
-        "what": "progressive invariant-point update",
-        "n": "100-130 frames in buffer",
-        "cpu_ms": 1e3 * float(np.median(ts)),
-        "target": "<= 3 ms per frame",
-    }
+    rows = []
+    for loss in ("cauchy", "linear"):  # the default robust loss, and plain least squares
+        prog = ProgressiveInvariantPoint(loss=loss)
+        for T, p in zip(s.T_tracker_scope[:100], s.p_cam_point[:100], strict=True):
+            prog.add(T, p)
+        ts = []
+        for T, p in zip(s.T_tracker_scope[100:], s.p_cam_point[100:], strict=True):
+            t0 = time.process_time()
+            prog.add(T, p)
+            ts.append(time.process_time() - t0)
+        rows.append(
+            {
+                "what": f"progressive invariant-point update, {loss} loss",
+                "n": "100-130 frames in buffer",
+                "cpu_ms": 1e3 * float(np.median(ts)),
+                "before_cpu_ms": _PROGRESSIVE_BEFORE_MS[loss],
+                "target": "<= 3 ms per frame",
+            }
+        )
+    return rows
 
 
 def _invariant_rows(n_trials: int, rng) -> list[dict]:
@@ -157,7 +170,7 @@ def run(n_trials: int = 200, seed: int = 0) -> list[dict]:
     rng = np.random.default_rng(seed)
     return (
         _circle_rows(n_trials, rng)
-        + [_progressive_row(rng)]
+        + _progressive_rows(rng)
         + _invariant_rows(n_trials, rng)
         + _pivot_rows(n_trials, rng)
     )

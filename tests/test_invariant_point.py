@@ -178,3 +178,10 @@ def test_contracts():
         ProgressiveInvariantPoint(min_frames=3)
     with pytest.raises(InputError, match="one \\(4, 4\\) pose"):
         prog.add(T, p[0])
+    with pytest.raises(InputError, match="loss must be one of"):
+        ProgressiveInvariantPoint(loss="l1")  # the options are checked when built, not at the first solve
+    with pytest.raises(InputError, match="sigma_tracker_rot_rad"):
+        ProgressiveInvariantPoint(sigma_tracker_rot_rad=-1.0)
+    with pytest.raises(InputError, match="positive definite"):
+        prog.add(T[0], p[0], -np.eye(3))
+    assert prog.n_frames == 0  # a refused frame is not buffered

@@ -30,14 +30,15 @@ paper solves Eq. 3 by Levenberg-Marquardt from ``X = I``, ``q = 0``. endolab
 :class:`ProgressiveInvariantPoint` is the paper's progressive scheme (section 2.2, Fig. 3): frames
 are added to a buffer, each iteration is warm-started from the previous estimate, forward error
 (mm; Eq. 2 applied to base data) and backward error (px; Eq. 4 and projection) are reported per
-iteration, and the calibration stops at a tolerance. It calls :func:`solve_invariant_point`, so on the
-same frames it gives the batch result.
+iteration, and the calibration stops at a tolerance. It runs the solver of :func:`solve_invariant_point`
+(each frame checked once, when it is added), so on the same frames it gives the batch result. The
+Levenberg-Marquardt kernel of both is :mod:`endolab.solvers._invariant_point_lm`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, cast
+from typing import cast
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -45,8 +46,9 @@ from numpy.typing import ArrayLike
 from .. import se3
 from .._validate import as_float_array, check_positive, check_same_length
 from ..camera import CameraModel, project_points
-from ..errors import ConvergenceError, DegenerateInputError, InputError
+from ..errors import DegenerateInputError, InputError
 from ._common import check_choice
+from ._invariant_point_lm import Noise, Params, flag, lm, residuals
 from .pivot import rotation_spread_deg
 
 __all__ = [
@@ -61,8 +63,6 @@ _MIN_FRAMES = 5
 _MIN_SPREAD_DEG = 2.0
 _MIN_POINT_SPREAD_MM = 0.5
 LOSSES = ("linear", "huber", "cauchy")
-_LOSS_C = {"huber": 1.345, "cauchy": 2.385}  # 95 % efficiency constants, in units of the noise sd
-_Params = tuple[np.ndarray, np.ndarray, np.ndarray]  # (R_X, t_X, q) of the LM state
 
 
 @dataclass(frozen=True)
@@ -172,17 +172,25 @@ def solve_invariant_point(
     check_choice(loss, LOSSES, "loss")
     check_positive(outlier_sigma, "outlier_sigma")
     x0 = _start(T, p, init, T_scope_cam0, p_tracker_point0)
-    noise = _Noise(C, s_t, s_r, known=cov_cam_point is not None)
+    return _solve(
+        T, p, x0, Noise(C, s_t, s_r, known=cov_cam_point is not None), loss, outlier_sigma, max_iter
+    )
+
+
+def _solve(
+    T: np.ndarray, p: np.ndarray, x0: Params, noise: Noise, loss: str, outlier_sigma: float, max_iter: int
+) -> InvariantPointResult:
+    """Robust stage and flagging (robust loss only), then least squares on the inliers; inputs checked."""
     inl = np.ones(len(T), dtype=bool)
     if loss != "linear":
-        x0, _, _ = _lm(T, p, x0, noise, inl, loss, max_iter)
-        inl = _flag(T, p, x0, noise, outlier_sigma)
+        x0, _, _ = lm(T, p, x0, noise, inl, loss, max_iter)
+        inl = flag(T, p, x0, noise, outlier_sigma)
         if inl.sum() < _MIN_FRAMES:
             raise DegenerateInputError(
                 f"only {int(inl.sum())} of {len(T)} frames are consistent (within {outlier_sigma} sd); "
                 "check the tracking and the point detection"
             )
-    x, n_iter, cov = _lm(T, p, x0, noise, inl, "linear", max_iter)
+    x, n_iter, cov = lm(T, p, x0, noise, inl, "linear", max_iter)
     return _result(T, p, x, inl, cast(np.ndarray, cov), n_iter, loss)  # the linear stage returns one
 
 
@@ -197,6 +205,12 @@ def _check_frames(T_tracker_scope: ArrayLike, p_cam_point: ArrayLike) -> tuple[n
             f"invariant-point calibration needs at least {_MIN_FRAMES} frames; got {len(T)}. "
             "Image the point from more scope poses"
         )
+    _check_geometry(T, p)
+    return T, p
+
+
+def _check_geometry(T: np.ndarray, p: np.ndarray) -> None:
+    """Raise unless the scope rotated about two axes and the point moved across the image."""
     spread = rotation_spread_deg(T[:, :3, :3])
     if spread[-1] < _MIN_SPREAD_DEG:
         raise DegenerateInputError(
@@ -218,7 +232,6 @@ def _check_frames(T_tracker_scope: ArrayLike, p_cam_point: ArrayLike) -> tuple[n
             "move the scope so the point "
             "appears at different places across the image, not only along one line"
         )
-    return T, p
 
 
 def _check_cov(cov: ArrayLike | None, n: int) -> np.ndarray:
@@ -234,19 +247,7 @@ def _check_cov(cov: ArrayLike | None, n: int) -> np.ndarray:
     return C
 
 
-@dataclass(frozen=True)
-class _Noise:
-    C: np.ndarray  # (N, 3, 3) camera-point covariance (unit when unknown)
-    s_t: float
-    s_r: float
-    known: bool
-
-
-def _unpack(x: _Params) -> _Params:
-    return x[0], x[1], x[2]  # (R_X, t_X, q)
-
-
-def _start(T: np.ndarray, p: np.ndarray, init: str, T0: ArrayLike | None, q0: ArrayLike | None) -> _Params:
+def _start(T: np.ndarray, p: np.ndarray, init: str, T0: ArrayLike | None, q0: ArrayLike | None) -> Params:
     if (T0 is None) != (q0 is None):
         raise InputError("pass both T_scope_cam0 and p_tracker_point0 for a warm start, or neither")
     if T0 is not None:
@@ -261,7 +262,7 @@ def _start(T: np.ndarray, p: np.ndarray, init: str, T0: ArrayLike | None, q0: Ar
     return _closed_form(T, p)
 
 
-def _closed_form(T: np.ndarray, p: np.ndarray) -> _Params:
+def _closed_form(T: np.ndarray, p: np.ndarray) -> Params:
     """Linear least squares on ``R_i R_X p_i + R_i t_X - q = -t_i`` in ``(vec R_X, t_X, q)``, then SO(3)."""
     n = len(T)
     R, t = T[:, :3, :3], T[:, :3, 3]
@@ -298,192 +299,11 @@ def _solve_translations(T: np.ndarray, p: np.ndarray, Rx: np.ndarray) -> tuple[n
     return sol[:3], sol[3:]
 
 
-def _residuals(T: np.ndarray, p: np.ndarray, x: _Params) -> np.ndarray:
-    Rx, tx, q = _unpack(x)
-    y = p @ Rx.T + tx
-    return (T[:, :3, :3] @ y[:, :, None])[:, :, 0] + T[:, :3, 3] - q
-
-
-def _jacobian(T: np.ndarray, p: np.ndarray, x: _Params) -> np.ndarray:
-    """d e_i / d (w, t_X, q) with ``R_X <- exp([w]) R_X``: ``[-R_i [R_X p_i]_x, R_i, -I]`` (N, 3, 9)."""
-    R = T[:, :3, :3]
-    J = np.empty((len(T), 3, 9))
-    J[:, :, :3] = -R @ se3.hat(p @ x[0].T)
-    J[:, :, 3:6] = R
-    J[:, :, 6:] = -np.eye(3)
-    return J
-
-
-def _info(T: np.ndarray, p: np.ndarray, x: _Params, noise: _Noise) -> np.ndarray:
-    """Inverse residual covariances (N, 3, 3) in the tracker frame."""
-    Rx, _, q = _unpack(x)
-    RR = T[:, :3, :3] @ Rx
-    if not noise.known and not (noise.s_r or noise.s_t):
-        return noise.C  # identity: isotropic noise of unknown variance (rotations preserve it)
-    S = RR @ noise.C @ np.swapaxes(RR, 1, 2)
-    if noise.s_r or noise.s_t:
-        H = se3.hat(q - T[:, :3, 3])
-        S = S + noise.s_r**2 * H @ np.swapaxes(H, 1, 2) + noise.s_t**2 * np.eye(3)
-    return np.linalg.inv(S)
-
-
-def _standardised_norms(
-    T: np.ndarray,
-    p: np.ndarray,
-    x: _Params,
-    noise: _Noise,
-    W: np.ndarray | None = None,
-    e: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Per-frame residual norms in units of the noise standard deviation, and the weight matrices used.
-
-    Known noise: the Mahalanobis norm ``sqrt(e^T Sigma^-1 e)``. Unknown noise: the residual is rotated
-    into the camera frame, where camera-point noise has one fixed covariance, and each axis is divided
-    by its robust spread (1.4826 MAD): ``Sigma_i = R_i R_X diag(mad^2) R_X^T R_i^T``. Anisotropic
-    triangulation noise (depth >> lateral) is then neither mistaken for outliers nor allowed to pull
-    the fit (the robust stage is a feasible generalised least squares).
-    """
-    e = _residuals(T, p, x) if e is None else e
-    if noise.known:
-        W = _info(T, p, x, noise) if W is None else W
-        return np.sqrt(np.sum(e * (W @ e[:, :, None])[:, :, 0], axis=1)), W
-    RR = T[:, :3, :3] @ x[0]
-    r = (np.swapaxes(RR, 1, 2) @ e[:, :, None])[:, :, 0]
-    mad = 1.4826 * np.median(np.abs(r - np.median(r, axis=0)), axis=0)
-    # fitted residuals are smaller than the noise: 9 parameters absorb 9 of the 3N degrees of freedom
-    mad *= np.sqrt(3 * len(e) / max(3 * len(e) - 9, 1))
-    mad = np.maximum(mad, 1e-12 * (1.0 + mad.max()))
-    W = (RR / mad**2) @ np.swapaxes(RR, 1, 2)  # RR diag(1/mad^2) RR^T
-    return np.sqrt(np.sum((r / mad) ** 2, axis=1)), W
-
-
-def _robust_weights(s: np.ndarray, loss: str) -> np.ndarray:
-    """IRLS weights of standardised per-frame residual norms ``s``."""
-    if loss == "linear":
-        return np.ones_like(s)
-    u = s / _LOSS_C[loss]
-    if loss == "huber":
-        return np.where(u <= 1.0, 1.0, 1.0 / np.maximum(u, 1e-300))
-    return 1.0 / (1.0 + u * u)
-
-
-def _exp(w: np.ndarray) -> np.ndarray:
-    th = float(np.sqrt(w @ w))
-    K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-    if th < 1e-8:
-        return np.eye(3) + K + 0.5 * K @ K
-    return np.eye(3) + np.sin(th) / th * K + (1.0 - np.cos(th)) / th**2 * K @ K
-
-
-def _step(x: _Params, d: np.ndarray) -> _Params:
-    Rx, tx, q = _unpack(x)
-    return (_exp(d[:3]) @ Rx, tx + d[3:6], q + d[6:])
-
-
-def _wcost(e: np.ndarray, W: np.ndarray | None, wts: np.ndarray) -> float:
-    if W is None:
-        return float(np.sum(wts * np.sum(e * e, axis=1)))
-    return float(np.sum(wts * np.sum(e * (W @ e[:, :, None])[:, :, 0], axis=1)))
-
-
-def _lm(
-    T: np.ndarray, p: np.ndarray, x: _Params, noise: _Noise, inl: np.ndarray, loss: str, max_iter: int
-) -> tuple[_Params, int, np.ndarray | None]:
-    """IRLS Levenberg-Marquardt on SO(3) x R^6; returns ``(x, iterations, covariance)``.
-
-    The robust stage only has to separate inliers from outliers, so it stops at 1e-5 rad / 1e-5
-    relative; the final least-squares stage stops at 1e-11 rad / 1e-10 relative. A step below the
-    tolerance is applied without re-evaluating the cost.
-    """
-    Ti, pi = T[inl], p[inl]
-    noise = _Noise(noise.C[inl], noise.s_t, noise.s_r, noise.known)
-    tol_r, tol_t = (1e-11, 1e-10) if loss == "linear" else (1e-5, 1e-5)
-    lam, n = 1e-6, len(Ti)
-    for it in range(1, max_iter + 1):
-        W, e, wts = _weights(Ti, pi, x, noise, loss)
-        J = _jacobian(Ti, pi, x)
-        JtW = (
-            np.swapaxes(J, 1, 2) * wts[:, None, None]
-            if W is None
-            else (np.swapaxes(J, 1, 2) @ W) * wts[:, None, None]
-        )
-        flat = np.swapaxes(JtW, 0, 1).reshape(9, 3 * n)
-        H, g = flat @ J.reshape(3 * n, 9), flat @ e.reshape(-1)
-        cost = _wcost(e, W, wts)
-        scale = 1.0 + np.abs(np.r_[x[1], x[2]]).max()
-        while True:
-            d = np.linalg.solve(H + lam * np.diag(np.diag(H)), -g)
-            small = np.linalg.norm(d[:3]) < tol_r and np.linalg.norm(d[3:]) < tol_t * scale
-            if small:
-                x = _step(x, d)
-                return x, it, (_covariance(Ti, pi, x, noise) if loss == "linear" else None)
-            xn = _step(x, d)
-            if _wcost(_residuals(Ti, pi, xn), W, wts) <= cost:
-                lam = max(lam / 10.0, 1e-12)
-                break
-            lam *= 10.0
-            if lam > 1e16:
-                raise ConvergenceError(
-                    "invariant-point LM could not decrease the cost; check the data for outliers"
-                )
-        x = xn
-    if loss != "linear":
-        # IRLS with a re-estimated scale need not converge (few frames); the robust stage only has to
-        # classify the frames, and the final least-squares stage decides the estimate
-        return x, max_iter, None
-    raise ConvergenceError(f"invariant-point LM did not converge in {max_iter} iterations")
-
-
-def _weights(
-    T: np.ndarray, p: np.ndarray, x: _Params, noise: _Noise, loss: str
-) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
-    """``(W, e, robust weights)``; ``W`` is None for isotropic noise of unknown variance (identity)."""
-    e = _residuals(T, p, x)
-    if loss == "linear":
-        iso = not noise.known and not (noise.s_r or noise.s_t)
-        return (None if iso else _info(T, p, x, noise)), e, np.ones(len(e))
-    W = _info(T, p, x, noise)
-    z, W = _standardised_norms(T, p, x, noise, W, e)
-    return W, e, _robust_weights(z, loss)
-
-
-def _covariance(T: np.ndarray, p: np.ndarray, x: _Params, noise: _Noise) -> np.ndarray:
-    W = _info(T, p, x, noise)
-    J = _jacobian(T, p, x)
-    n = len(T)
-    F = np.swapaxes(np.swapaxes(J, 1, 2) @ W, 0, 1).reshape(9, 3 * n) @ J.reshape(3 * n, 9)
-    cov = np.linalg.pinv(F)
-    if not noise.known:
-        e = _residuals(T, p, x)
-        cov = cov * _wcost(e, W, np.ones(n)) / max(3 * n - 9, 1)
-    return cov
-
-
-def _flag(T: np.ndarray, p: np.ndarray, x: _Params, noise: _Noise, k: float) -> np.ndarray:
-    """Inlier mask: standardised residual <= k.
-
-    With unknown noise the per-axis MAD scale of the robust stage is noisy (about 25 % at 40 frames),
-    so the scale used for flagging is re-estimated as the RMS of the camera-frame residuals of the
-    frames within ``2 k`` MAD-units (degrees of freedom corrected), a more efficient estimate.
-    """
-    z, _ = _standardised_norms(T, p, x, noise)
-    if noise.known:
-        return z <= k
-    e = _residuals(T, p, x)
-    RR = T[:, :3, :3] @ x[0]
-    r = (np.swapaxes(RR, 1, 2) @ e[:, :, None])[:, :, 0]
-    keep = z <= 2.0 * k
-    m = int(keep.sum())
-    sd = np.sqrt(np.sum(r[keep] ** 2, axis=0) / max(m - 3, 1))  # 9 parameters over 3 axes
-    sd = np.maximum(sd, 1e-12 * (1.0 + sd.max()))
-    return np.sqrt(np.sum((r / sd) ** 2, axis=1)) <= k
-
-
 def _result(
-    T: np.ndarray, p: np.ndarray, x: _Params, inl: np.ndarray, cov: np.ndarray, n_iter: int, loss: str
+    T: np.ndarray, p: np.ndarray, x: Params, inl: np.ndarray, cov: np.ndarray, n_iter: int, loss: str
 ) -> InvariantPointResult:
-    Rx, tx, q = _unpack(x)
-    res = _residuals(T, p, x)
+    Rx, tx, q = x
+    res = residuals(T, p, x)
     rms = float(np.sqrt(np.mean(np.sum(res[inl] ** 2, axis=1))))
     return InvariantPointResult(
         T_scope_cam=se3.from_R_t(Rx, tx),
@@ -584,8 +404,8 @@ class ProgressiveStep:
 class ProgressiveInvariantPoint:
     """Progressive invariant-point hand-eye calibration (paper 002, section 2.2, Fig. 3).
 
-    Each :meth:`add` appends one frame to the buffer and re-solves the whole buffer with
-    :func:`solve_invariant_point`, warm-started from the previous iteration's estimate (paper 002: "the
+    Each :meth:`add` appends one frame to the buffer and re-solves the whole buffer as
+    :func:`solve_invariant_point` does, warm-started from the previous iteration's estimate (paper 002: "the
     hand-eye transform of the i-th iteration was initialized with the results of i-1 iteration"). A
     robust loss (default Cauchy) with outlier flagging makes a glitched frame (the paper's iteration 5,
     41.95 mm) harmless instead of needing a manual re-initialisation.
@@ -641,14 +461,13 @@ class ProgressiveInvariantPoint:
         self._tol_mm = None if tolerance_mm is None else check_positive(tolerance_mm, "tolerance_mm")
         self._tol_px = None if tolerance_px is None else check_positive(tolerance_px, "tolerance_px")
         self._min = int(min_frames)
-        self._cov0 = None if cov_cam_point is None else as_float_array(cov_cam_point, "cov_cam_point", (3, 3))
-        self._opts: dict[str, Any] = dict(
-            loss=loss,
-            outlier_sigma=outlier_sigma,
-            sigma_tracker_trans_mm=sigma_tracker_trans_mm,
-            sigma_tracker_rot_rad=sigma_tracker_rot_rad,
-            max_iter=int(max_iter),
-        )
+        self._cov0 = None if cov_cam_point is None else _check_cov(cov_cam_point, 1)[0]
+        # checked once here and each frame once in add(): a solve re-checks only the buffer's geometry
+        self._loss = check_choice(loss, LOSSES, "loss")
+        self._outlier_sigma = check_positive(outlier_sigma, "outlier_sigma")
+        self._s_t = check_positive(sigma_tracker_trans_mm, "sigma_tracker_trans_mm", allow_zero=True)
+        self._s_r = check_positive(sigma_tracker_rot_rad, "sigma_tracker_rot_rad", allow_zero=True)
+        self._max_iter = int(max_iter)
         self._T = np.empty((0, 4, 4))
         self._p = np.empty((0, 3))
         self._C = np.empty((0, 3, 3))
@@ -713,7 +532,7 @@ class ProgressiveInvariantPoint:
         if T.ndim != 2:
             raise InputError(f"add() takes one (4, 4) pose; got shape {T.shape}")
         p = as_float_array(p_cam_point, "p_cam_point", (3,))
-        C = self._cov0 if cov_cam_point is None else as_float_array(cov_cam_point, "cov_cam_point", (3, 3))
+        C = self._cov0 if cov_cam_point is None else _check_cov(cov_cam_point, 1)[0]
         if self._has_cov is not None and (C is not None) != self._has_cov:
             raise InputError("give cov_cam_point for every frame or for none")
         self._has_cov = C is not None
@@ -737,13 +556,20 @@ class ProgressiveInvariantPoint:
         if n < self._min:
             return ProgressiveStep(n, n, False, np.nan, np.nan, np.nan, 0, False, None)
         T, p = self._T[:n], self._p[:n]
-        cov = self._C[:n] if self._has_cov else None
-        warm: dict[str, Any] = (
-            {}
-            if self._last is None
-            else dict(T_scope_cam0=self._last.T_scope_cam, p_tracker_point0=self._last.p_tracker_point)
+        _check_geometry(T, p)
+        C = self._C[:n] if self._has_cov else np.broadcast_to(np.eye(3), (n, 3, 3))
+        last = self._last
+        x0 = (  # the previous estimate, exactly as solve_invariant_point's warm start takes it
+            _closed_form(T, p)
+            if last is None
+            else (
+                last.T_scope_cam[:3, :3].copy(),
+                last.T_scope_cam[:3, 3].copy(),
+                last.p_tracker_point.copy(),
+            )
         )
-        res = solve_invariant_point(T, p, cov_cam_point=cov, **self._opts, **warm)
+        noise = Noise(C, self._s_t, self._s_r, known=bool(self._has_cov))
+        res = _solve(T, p, x0, noise, self._loss, self._outlier_sigma, self._max_iter)
         self._last = res
         fwd, bwd = self._errors(res)
         stop = self._meets_tolerance(fwd, bwd, res.sd_p_tracker_point_mm)

@@ -5,16 +5,16 @@ only: no endolab code (a shared helper would hide a shared mistake). Each takes 
 endolab solver it anchors takes and returns, with endolab's frame names (``docs/conventions.md``,
 ``T_dst_src @ p_src = p_dst``; mm, rad):
 
-=======================  =========================================  ======================================
-anchor                   compared with                              returns
-=======================  =========================================  ======================================
-:func:`opencv_hand_eye`  ``solve_hand_eye`` tsai / park / daniilidis  ``T_scope_cam``
-:func:`opencv_robot_world`  ``solve_robot_world`` shah / li          ``T_scope_cam``, ``T_tracker_grid``
-:func:`kronecker_hand_eye`  ``solve_hand_eye`` kronecker             ``T_scope_cam``
-:func:`ml_hand_eye`      ``solve_hand_eye(..., refine=True)``        ``T_scope_cam``, ``T_tracker_grid``
-:func:`ml_pivot`         ``solve_pivot(..., "weighted")``            ``p_tool_tip``, ``p_tracker_pivot``
-:func:`ml_invariant_point`  ``solve_invariant_point(cov_cam_point=)``  ``T_scope_cam``, ``p_tracker_point``
-=======================  =========================================  ======================================
+==================  ========================================  ============================
+anchor              compared with                             returns
+==================  ========================================  ============================
+opencv_hand_eye     solve_hand_eye tsai, park, daniilidis     T_scope_cam
+opencv_robot_world  solve_robot_world shah, li                T_scope_cam, T_tracker_grid
+kronecker_hand_eye  solve_hand_eye kronecker                  T_scope_cam
+ml_hand_eye         solve_hand_eye with noise models (ML)     T_scope_cam, T_tracker_grid
+ml_pivot            solve_pivot weighted                      p_tool_tip, p_tracker_pivot
+ml_invariant_point  solve_invariant_point with cov_cam_point  T_scope_cam, p_tracker_point
+==================  ========================================  ============================
 
 Pose noise (the convention of endolab's ``PoseNoise``): a measured pose is ``(R exp([w]), t + rho)`` of
 the true ``(R, t)``, ``(w [rad], rho [mm]) ~ N(0, Sigma)``, ``Sigma`` 6 x 6, rotation first, ``w`` in

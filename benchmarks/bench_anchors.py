@@ -41,6 +41,7 @@ import math
 import os
 import time
 
+import cv2
 import numpy as np
 from scipy.linalg import block_diag
 
@@ -305,7 +306,7 @@ def _solve(fn, case, rng) -> tuple[float, float]:
     """Errors of one solve; ``(inf, inf)`` for an exception or a non-finite estimate (a failure)."""
     try:
         est = np.asarray(fn(case, rng), float)
-    except (EndolabError, np.linalg.LinAlgError, ValueError):
+    except (EndolabError, np.linalg.LinAlgError, ValueError, cv2.error):
         return np.inf, np.inf
     return _errors(case, est) if np.all(np.isfinite(est)) else (np.inf, np.inf)
 

@@ -6,8 +6,7 @@ Rows:
   paper reports < 0.5 s in C++) and its centre RMSE against the Cramer-Rao bound, split into the
   in-plane and the axial component, beside the geometric fit and RANSAC + geometric fit;
 * a progressive invariant-point update (paper 002) with 100 frames in the buffer: CPU time per frame
-  with the default Cauchy loss and with the linear loss (target <= 3 ms), beside the time measured
-  before the solver's kernel was streamlined (``before_cpu_ms``, commit eb7827f, same estimates);
+  with the default Cauchy loss and with the linear loss (target <= 3 ms);
 * invariant-point ML RMSE over the bound (target <= 1.1x, 200 trials), beside the paper's unweighted
   least squares;
 * pivot calibration RMSE over the bound for the algebraic, sphere and weighted (ML) methods.
@@ -67,12 +66,6 @@ def _circle_rows(n_trials: int, rng) -> list[dict]:
     return rows
 
 
-# ms per frame of the progressive update at commit eb7827f, before its LM kernel lost the work that
-# did not feed an iteration (same machine, same function, interleaved with the new code; the estimates
-# are bit for bit the same, tests/test_progressive_reference.py)
-_PROGRESSIVE_BEFORE_MS = {"cauchy": 1.56, "linear": 0.64}
-
-
 def _progressive_rows(rng) -> list[dict]:
     s = invariant_point_scene(rng, 130)
     rows = []
@@ -90,7 +83,6 @@ def _progressive_rows(rng) -> list[dict]:
                 "what": f"progressive invariant-point update, {loss} loss",
                 "n": "100-130 frames in buffer",
                 "cpu_ms": 1e3 * float(np.median(ts)),
-                "before_cpu_ms": _PROGRESSIVE_BEFORE_MS[loss],
                 "target": "<= 3 ms per frame",
             }
         )

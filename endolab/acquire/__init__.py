@@ -12,6 +12,8 @@ record_session(root, tracker, video=None, duration_s=..., progress=...) -> Path
 measure_alignment(session) -> AlignmentReport (per-stream rate/jitter, nearest-frame offsets)
 align_poses_to_frames(t_pose_s, T_pose, t_frame_s, max_gap_s=...) -> AlignedPoses
 export_session_seq_mha(session, path, cam=None)
+IgtlTrackerSource(host_port, names), IgtlVideoSource(host_port, device), igtl_sources(host_port, names=...):
+    OpenIGTLink (PlusServer, Slicer); the extra ``endolab[igtl]``, imported when first used
 """
 
 from .align import (
@@ -33,6 +35,18 @@ from .sources import (
 )
 from .stereo import SplitVideoSource, StereoVideoSource, split_frame
 from .video import CaptureVideoSource, ReplayVideoSource, SimulatedVideoSource, VideoFrame, VideoSource
+
+_IGTL = ("IgtlTrackerSource", "IgtlVideoSource", "igtl_sources")
+
+
+def __getattr__(name: str):
+    """The OpenIGTLink sources, imported on first use (they need the optional pyigtl)."""
+    if name in _IGTL:
+        from . import igtl
+
+        return getattr(igtl, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "TrackerSource",
@@ -57,4 +71,5 @@ __all__ = [
     "align_poses_to_frames",
     "AlignedPoses",
     "export_session_seq_mha",
+    *_IGTL,
 ]

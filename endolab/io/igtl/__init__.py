@@ -15,15 +15,25 @@ try:
 except ImportError as exc:  # an optional extra
     raise ImportError("endolab's OpenIGTLink support needs pyigtl: pip install 'endolab[igtl]'") from exc
 
+from .client import IgtlClient, RawImage, TransformSample, parse_host_port
 from .clock import ClockOffset, ClockOffsetEstimator
 from .crc64 import crc64, crc64_path
+from .peer import PlusPeer, sample_and_hold
+from .server import IgtlServer
 from .wire import DEFAULT_PORT, decode, pack, parse_header
 
 __all__ = [
+    "IgtlClient",
+    "RawImage",
+    "TransformSample",
+    "parse_host_port",
     "ClockOffset",
     "ClockOffsetEstimator",
     "crc64",
     "crc64_path",
+    "PlusPeer",
+    "sample_and_hold",
+    "IgtlServer",
     "DEFAULT_PORT",
     "decode",
     "pack",

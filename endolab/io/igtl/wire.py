@@ -52,6 +52,7 @@ __all__ = [
     "transform_state",
     "timestamp_ns",
     "close_socket",
+    "check_device_name",
 ]
 
 #: The OpenIGTLink port (IANA-registered, PlusServer's and Slicer's default).
@@ -206,6 +207,14 @@ def _name_bytes(text: str, size: int, what: str) -> bytes:
             f"an OpenIGTLink {what} has at most {size} bytes; {text!r} has {len(raw)}: shorten it"
         )
     return raw
+
+
+def check_device_name(name: str) -> str:
+    """``name`` if it fits the header's 20-byte device name field, else an :class:`InputError`."""
+    if not isinstance(name, str):
+        raise InputError(f"an OpenIGTLink device name is a string; got {name!r}")
+    _name_bytes(name, 20, "device name")
+    return name
 
 
 def pack(

@@ -9,7 +9,7 @@ import numpy as np
 from endolab import se3
 from endolab.acquire import IgtlTrackerSource, IgtlVideoSource, record_session
 from endolab.acquire import video as acquire_video
-from endolab.io.igtl import PlusPeer
+from endolab.io.igtl import PlusPeer, sample_and_hold
 from endolab.io.session import Session
 from endolab.sim.motions import Trajectory
 
@@ -59,3 +59,19 @@ def test_record_session_from_openigtlink_reads_back_the_senders_poses(tmp_path, 
     assert clock and clock[-1]["kind"] == "igtl_offset" and abs(clock[-1]["sender_minus_host_s"]) < 0.02
     frames_rec = s.tracker_frames("igtl0")
     assert all(f.t_tx_ns <= f.t_rx_ns for f in frames_rec)
+
+
+def test_a_recorded_session_replays_through_the_peer(tmp_path, rng, tol):
+    """Record, then replay the recorded track with sample_and_hold: the replay's poses are the recording's."""
+    T0 = se3.random_T(rng, 2, max_trans_mm=300)
+    peer = PlusPeer({"ProbeToReference": Trajectory([0.0, 1.0], T0)}, rate_hz=50.0, duration_s=0.6).start()
+    summary = record_session(tmp_path, IgtlTrackerSource(peer.address), n_polls=25)
+    peer.stop()
+    t_rx, T, state, frame = Session(summary.path).track("scope", "igtl0")
+    t_s = (frame - 1) / 50.0  # the recorded frames' sample times
+    replay = PlusPeer({"ProbeToReference": sample_and_hold(t_s, T)}, rate_hz=50.0, duration_s=0.3).start()
+    with IgtlTrackerSource(replay.address) as tracker:
+        again = list(tracker)
+    assert len(again) == 15 and all(f.state == ("OK",) for f in again)
+    for f in again:
+        assert se3.trans_err_mm(f.pose("scope"), T[f.frame[0] - 1]) < tol.bx_trans_mm

@@ -74,6 +74,8 @@ class _Link:
                 client.images(device)
             client.start()
             self.client = client
+        for device in self.images:  # a source added to a running link (it sees images from now on)
+            self.client.images(device)
         self.users += 1
         return self.client
 

@@ -3,8 +3,11 @@
 Each module's ``run()`` returns a list of dicts (one row per measurement: what was timed, the median
 time, the target, and the OpenCV reference where one applies). Results are also written to
 ``figures/bench_<module>.{csv,md}`` with a provenance sidecar. Benchmarks measure; they never fail
-on a slow machine (speed is not asserted by tests). ``--minutes M`` sets the length of the benchmarks
-whose ``run`` takes ``minutes`` (the fault soak of ``bench_faults``, 10 minutes by default).
+on a slow machine (speed is not asserted by tests), except a module that declares ``GATE = True``
+(``bench_igtl``: a protocol client that drops messages is broken, not slow): a row of it whose ``met``
+is False makes the run exit with status 1, after every table is printed and saved. ``--minutes M`` sets
+the length of the benchmarks whose ``run`` takes ``minutes`` (the fault soak of ``bench_faults``, 10
+minutes by default; the OpenIGTLink run, 1 minute by default).
 """
 
 from __future__ import annotations
@@ -49,13 +52,18 @@ def main(argv: list[str]) -> int:
         names = [n for n in names if any(a in n for a in argv)]
     from endolab.plotting import save_table
 
+    failed = []
     for name in names:
         mod = importlib.import_module(f"benchmarks.{name}")
         takes_minutes = "minutes" in inspect.signature(mod.run).parameters
         rows = mod.run(minutes=minutes) if minutes is not None and takes_minutes else mod.run()
         _print_table(name, rows)
         save_table(rows, name, parameters={"module": name})
-    return 0
+        if getattr(mod, "GATE", False) and any(r.get("met") is False for r in rows):
+            failed.append(name)
+    if failed:
+        sys.stdout.write(f"\ntargets missed: {', '.join(failed)}\n")
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":

@@ -122,7 +122,7 @@ def _attribute_misses(polls: np.ndarray, served: np.ndarray, info: dict) -> dict
     }
 
 
-def _normal_priority() -> None:
+def normal_priority() -> None:
     """Back to ordinary time sharing after :func:`raise_priority` (SCHED_OTHER, nice 0)."""
     try:
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
@@ -189,7 +189,7 @@ def bench_tracking(
                 polls = _poll_loop(trk, duration_s, polls_per_frame)
             finally:
                 if realtime_client:
-                    _normal_priority()
+                    normal_priority()
             cpu_s = time.process_time() - cpu0
             stats, fit = trk.stats, trk.clock_fit()
             with tempfile.TemporaryDirectory() as tmp:

@@ -9,7 +9,8 @@ whose reader thread keeps every one.
 Tracker frames. PlusServer sends one TRANSFORM (or POSITION) per tool and tracked frame, all with the
 frame's timestamp, back to back. A :class:`~endolab.io.tracking.TrackerFrame` is one such group: it is
 complete when every mapped tool has come, and closed early when a message with another timestamp arrives
-or nothing arrives for ``group_timeout_s`` (PlusServer leaves out tools that are not OK by default); a tool
+or nothing arrives for ``group_timeout_s`` (50 ms; PlusServer leaves out tools that are not OK by
+default); a tool
 absent from its group is ``"MISSING"``. ``names`` maps PLUS device names to endolab tool names
 (``{"ProbeToReference": "scope"}``): ``T_tracker_tool`` is PLUS's ``ToolToReference``, so endolab's
 ``tracker`` frame is PLUS's reference frame. The fields of an OpenIGTLink frame:
@@ -151,7 +152,8 @@ class IgtlTrackerSource(_OnLink, TrackerSource):
     dev : str
         Tracker name in the session.
     group_timeout_s : float
-        A group waits this long for its missing tools before it is closed (s).
+        A group waits this long for its missing tools before it is closed (s); it is closed sooner by
+        the next tracked frame's first message, so this only bounds the wait at a pause of the stream.
     timeout_s : float
         :meth:`poll` raises :class:`~endolab.errors.DeviceError` when no message comes for this long (s).
     **client_options
@@ -164,7 +166,7 @@ class IgtlTrackerSource(_OnLink, TrackerSource):
         names: dict | None = None,
         *,
         dev: str = "igtl0",
-        group_timeout_s: float = 0.01,
+        group_timeout_s: float = 0.05,
         timeout_s: float = 5.0,
         _link: _Link | None = None,
         **client_options,

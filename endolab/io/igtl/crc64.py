@@ -3,7 +3,7 @@
 OpenIGTLink protects each body with the ECMA-182 CRC-64 (generator ``0x42F0E1EBA9EA3693``, initial value
 0, no reflection, no final XOR: the OpenIGTLink header specification and ``igtl_util.c``), the function
 pyigtl builds with ``crcmod.mkCrcFun(0x142F0E1EBA9EA3693, rev=False, initCrc=0, xorOut=0)``. crcmod's
-pure-Python fallback (used when its C extension was not built) costs about 36 ms per 640x480 grey frame;
+pure-Python fallback (used when its C extension was not built) costs 24 ms per 640x480 grey frame here;
 its C extension holds the GIL for the whole buffer (5.6 ms for 1280x720 RGB here, stalling every other
 thread of the receiver). :func:`crc64` therefore runs large buffers through numpy, which releases the GIL:
 
@@ -21,8 +21,6 @@ says which path a size takes.
 
 from __future__ import annotations
 
-import importlib.util
-
 import numpy as np
 
 from ...errors import InputError
@@ -36,11 +34,14 @@ _L = 128  # bytes per first-level chunk
 _B = 32  # values combined per higher level
 _ROWS = (1 << 16) // _L  # first-level chunks gathered per block (keeps temporaries in cache)
 
-_HAS_CRCMOD_C = importlib.util.find_spec("crcmod._crcfunext") is not None
-if _HAS_CRCMOD_C:
+try:  # crcmod's C extension, built when crcmod was installed with a compiler at hand
     import crcmod
+    import crcmod._crcfunext  # noqa: F401
 
     _crcmod_c = crcmod.mkCrcFun(0x1_0000_0000_0000_0000 | POLY, rev=False, initCrc=0, xorOut=0)
+    _HAS_CRCMOD_C = True
+except ImportError:
+    _HAS_CRCMOD_C = False
 
 
 def numpy_min_bytes() -> int:

@@ -92,7 +92,9 @@ class PlusPeer:
         As :class:`~endolab.io.igtl.server.IgtlServer` (port 0: any free port).
     wait_for_client_s : float
     start_delay_s : float
-        Pause after the client connects, before streaming (lets its header-v2 query arrive first).
+        After the client connects, streaming starts when it has sent its first message (endolab's
+        header-v2 query, so the stream is v2 from the first message on) or after this long (a client
+        that never sends, such as pyigtl's).
     """
 
     def __init__(
@@ -112,7 +114,7 @@ class PlusPeer:
         host: str = "127.0.0.1",
         header_version="client",
         wait_for_client_s: float = 10.0,
-        start_delay_s: float = 0.05,
+        start_delay_s: float = 0.5,
     ):
         if kind not in ("TRANSFORM", "POSITION"):
             raise InputError(f"kind must be 'TRANSFORM' or 'POSITION'; got {kind!r}")
@@ -179,10 +181,10 @@ class PlusPeer:
 
     def _run(self) -> None:
         try:
-            if self.server.wait_for_client(self.wait_for_client_s) and not self._stop.wait(
-                self.start_delay_s
-            ):
-                self._stream()
+            if self.server.wait_for_client(self.wait_for_client_s):
+                self.server.wait_for_message(self.start_delay_s)
+                if not self._stop.is_set():
+                    self._stream()
                 self.server.send_status(STATUS_EXITING, name="Exiting", text="end of the replay")
         except BaseException as exc:  # noqa: BLE001 -- kept for the caller (tests check it)
             self.error = exc

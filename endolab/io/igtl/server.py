@@ -42,6 +42,7 @@ class _Client:
     def __init__(self, sock: socket.socket, address):
         self.sock, self.address = sock, f"{address[0]}:{address[1]}"
         self.version = 1  # the highest header version this client has sent
+        self.spoke = threading.Event()  # it has sent a message
         self.lock = threading.Lock()
         self.alive = True
         self.thread: threading.Thread | None = None
@@ -171,6 +172,19 @@ class IgtlServer:
                 lambda: bool(self._clients) or self._stop.is_set(), timeout_s
             ) and bool(self._clients)
 
+    def wait_for_message(self, timeout_s: float = 10.0) -> bool:
+        """Block until a connected client has sent a message, e.g. its first query (True), or
+        ``timeout_s`` passes (False)."""
+        t_end = time.monotonic() + timeout_s
+        while not self._stop.is_set():
+            with self._lock:
+                if any(c.spoke.is_set() for c in self._clients):
+                    return True
+            if time.monotonic() >= t_end:
+                return False
+            time.sleep(0.002)
+        return False
+
     def drain_events(self) -> list[dict]:
         """Client connections and disconnections since the last call (``{"t_ns", "type", "detail"}``)."""
         with self._lock:
@@ -283,6 +297,7 @@ class IgtlServer:
             if h.body_size and _recv_exact(c.sock, h.body_size, self._stop) is None:
                 break
             c.version = max(c.version, h.version)
+            c.spoke.set()
             if h.type == "GET_STATUS":
                 v = c.version if self.header_version == "client" else self.header_version
                 reply = StatusMessage(STATUS_OK, 0, "OK", "", timestamp=time.time(), device_name=h.device)

@@ -9,10 +9,10 @@ senders such as PlusServer put UTC there.
 
 The message contents are encoded and decoded by pyigtl's classes (``TransformMessage``, ``ImageMessage``,
 ``StringMessage``); this module adds the framing with endolab's CRC (:mod:`.crc64`; pyigtl's own
-``pack()`` takes crcmod's, whose pure-Python fallback is 36 ms per 640x480 frame) and three classes pyigtl
-lacks or gets wrong: ``STATUS``, ``GET_STATUS``, and the specification's ``POSITION`` (28 bytes: x, y, z in
-mm, then the quaternion ``ox, oy, oz, w``; pyigtl's ``PositionMessage`` is a 152-byte record of its own
-that PlusServer and Slicer do not speak).
+``pack()`` takes crcmod's, whose pure-Python fallback is 24 ms per 640x480 frame here) and three
+classes pyigtl lacks or gets wrong: ``STATUS``, ``GET_STATUS``, and the specification's ``POSITION``
+(28 bytes: x, y, z in mm, then the quaternion ``ox, oy, oz, w``; pyigtl's ``PositionMessage`` is a
+152-byte record of its own that PlusServer and Slicer do not speak).
 
 How PlusServer flags a tool (``vtkPlusIgtlMessageCommon::PackTransformMessage``): header-v2 metadata
 ``TransformStatus`` (``OK``, ``MISSING``, ``OUT_OF_VIEW``, ``OUT_OF_VOLUME``, ``REQ_TIMEOUT``, ``INVALID``,
@@ -246,7 +246,7 @@ def pack(
     """
     if header_version not in (1, 2):
         raise InputError(f"header_version must be 1 or 2; got {header_version!r}")
-    content = msg._pack_content()  # pyigtl's content encoder; pack() would add crcmod's slow CRC
+    content = msg._pack_content()  # pyigtl's content encoder; its pack() would add crcmod's CRC
     if header_version == 2:
         meta_index, meta_values = _metadata_bytes(metadata or {})
         ext = _EXT.pack(_EXT.size, len(meta_index), len(meta_values), int(message_id) & 0xFFFFFFFF)

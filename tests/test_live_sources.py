@@ -112,6 +112,26 @@ def test_two_devices_are_grabbed_back_to_back_each_with_its_own_timestamp(tmp_pa
     np.testing.assert_array_equal(left.image, right.image)
 
 
+def test_a_paced_file_delivers_its_frames_at_its_frame_rate_from_the_first_grab(tmp_path):
+    with VideoFileWriter(tmp_path / "v.avi", 50.0, (W, H)) as w:
+        for k in range(6):
+            w.write(_stereo_frame(k))
+    with CaptureVideoSource(str(tmp_path / "v.avi"), paced=True) as src:
+        t = np.array([src.read().t_grab_ns for _ in range(6)]) * 1e-9
+        assert src.describe()["paced"] is True
+    assert np.all(np.diff(t) > 0.015) and t[-1] - t[0] == pytest.approx(0.1, abs=0.03)  # 50 Hz
+
+
+def test_a_camera_alone_records_until_its_file_ends(tmp_path):
+    path = _video(tmp_path / "v.avi", 5)
+    summary = record_session(tmp_path / "s", None, CaptureVideoSource(str(path)), duration_s=30.0)
+    s = Session(summary.path)
+    assert (summary.stopped_by, summary.n_polls, summary.n_video_frames) == ("end_of_source", 0, 5)
+    assert s.cameras == ["cam0"] and s.trackers == [] and s.ending == "finished"
+    with pytest.raises(InputError, match="nothing to record"):
+        record_session(tmp_path / "s", None, None, duration_s=1.0)
+
+
 def test_nearest_offsets_are_signed_distances_to_the_nearest_reference():
     d = nearest_offsets([0.0, 1.0, 2.0], [-0.5, 0.4, 0.6, 1.0, 3.0])
     np.testing.assert_allclose(d, [-0.5, 0.4, -0.4, 0.0, 1.0])

@@ -333,6 +333,30 @@ def test_virtual_clock_delays_scale_to_real_time():
         c.advance(-1)
 
 
+def test_a_real_clock_started_at_tstart_begins_the_scene_when_tracking_starts():
+    keys = {
+        "type": "keyframes",
+        "t_s": [0.0, 0.05],
+        "poses": [{"t_mm": [0, 0, -300]}, {"t_mm": [50, 0, -300]}],
+    }
+    dev = aurora(
+        clock={"mode": "real", "start": "tstart"}, tools=[{"name": "scope", "port": 1, "trajectory": keys}]
+    )
+    time.sleep(0.1)  # a slow bring-up: the scene must not have moved on meanwhile
+    for c in ("INIT:", "PHSR:02", "PINIT:0A", "PENA:0AD", "TSTART:"):
+        reply(dev, c)
+    assert dev.clock.now() < 0.05  # device time restarted at TSTART
+    rec = text_of(reply(dev, "TX:0001"))
+    x_mm = float(rec[28:35]) / 100  # TX: handles 2, handle 2, q 4 x 6, then x as 7 characters (0.01 mm)
+    assert x_mm < 50.0  # not yet at the end of the move (which is 0.05 s after TSTART)
+    reply(dev, "TSTOP:")
+    t = dev.clock.now()
+    reply(dev, "TSTART:")
+    assert dev.clock.now() >= t  # only the first TSTART restarts it
+    with pytest.raises(ValueError, match="clock start must be one of"):
+        aurora(clock={"mode": "real", "start": "later"})
+
+
 def test_comm_switches_baud_after_reply_and_mismatch_garbles():
     dev = aurora()
     reply(dev, "INIT:")

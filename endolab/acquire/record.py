@@ -37,7 +37,9 @@ class RecordingSummary:
     stopped_by: str
 
 
-def _video_loop(video, rec: Recorder, lock: threading.Lock, stop: threading.Event, counts: dict) -> None:
+def _video_loop(
+    video, rec: Recorder, lock: threading.Lock, stop: threading.Event, counts: dict, on_video
+) -> None:
     try:
         while not stop.is_set():
             try:
@@ -50,8 +52,12 @@ def _video_loop(video, rec: Recorder, lock: threading.Lock, stop: threading.Even
                         f.cam, f.image, t_grab_ns=f.t_grab_ns, t_retrieve_ns=f.t_retrieve_ns
                     )
             counts["video"] += 1
+            if on_video is not None:
+                on_video(views)
     except Exception as exc:  # noqa: BLE001 -- reported to the main thread through counts
         counts["video_error"] = exc
+    finally:
+        counts["video_done"] = True
 
 
 def record_session(
@@ -68,6 +74,8 @@ def record_session(
     recorder_options: dict | None = None,
     poll_rate_hz: float | None = None,
     wire: bool = False,
+    on_poll=None,
+    on_video=None,
 ) -> RecordingSummary:
     """Record until a limit, the end of a source, ``stop``, or Ctrl-C.
 
@@ -75,8 +83,9 @@ def record_session(
     ----------
     root : str or Path
         Parent folder of the new session folder.
-    tracker : TrackerSource
-        Started or not (it is started here if needed and stopped at the end).
+    tracker : TrackerSource or None
+        Started or not (it is started here if needed and stopped at the end). None: a camera alone
+        (``video`` is then needed), recorded until a limit, ``stop``, Ctrl-C or the end of the video.
     video : VideoSource, optional
         Every view of :meth:`~endolab.acquire.VideoSource.read_views` is recorded as its own camera
         (a stereo source: two cameras, e.g. ``left`` and ``right``).
@@ -99,6 +108,11 @@ def record_session(
         Also keep the wire transcript, ``tracker/<dev>.wire.jsonl``: every byte to and from the
         tracker with its host time (spec B.10, C.3), for bug reports and byte-exact replay. Needs a
         live or emulated source, not yet started.
+    on_poll : callable(TrackerFrame), optional
+        Called after each poll is written (on the polling thread; keep it short).
+    on_video : callable(tuple of VideoFrame), optional
+        Called after each video frame (all its views) is written (on the video thread; keep it short).
+        With ``stop``, these let a caller end the recording when it has what it needs.
 
     Returns
     -------
@@ -108,6 +122,10 @@ def record_session(
         raise InputError(
             "give duration_s, n_polls or a stop event: a recording needs a way to end (Ctrl-C also stops it)"
         )
+    if tracker is None and video is None:
+        raise InputError("give a tracker, a video source or both: there is nothing to record")
+    if tracker is None and n_polls is not None:
+        raise InputError("n_polls counts tracker polls: without a tracker, end the recording by duration_s")
     stop = stop or threading.Event()
     set_wire = getattr(tracker, "set_transcript", None)
     if wire and set_wire is None:
@@ -117,7 +135,7 @@ def record_session(
     if wire and getattr(tracker, "tracker", None) is not None:
         raise InputError("wire=True needs a tracker source that is not started yet (the log starts at INIT)")
     rec = Recorder(root, session_id=session_id, **(recorder_options or {}))
-    wire_file = f"tracker/{tracker.dev}.wire.jsonl" if wire else None
+    wire_file = f"tracker/{tracker.dev}.wire.jsonl" if wire else None  # (wire needs a tracker: above)
     if wire:
         set_wire(rec.path / wire_file)
     lock = threading.Lock()
@@ -132,21 +150,15 @@ def record_session(
     t0 = time.monotonic()
     try:
         if video is not None:
-            thread = threading.Thread(target=_video_loop, args=(video, rec, lock, stop, counts), daemon=True)
+            thread = threading.Thread(
+                target=_video_loop, args=(video, rec, lock, stop, counts, on_video), daemon=True
+            )
             thread.start()
-        stopped_by = _poll_loop(
-            tracker,
-            rec,
-            lock,
-            stop,
-            counts,
-            t0,
-            duration_s,
-            n_polls,
-            progress,
-            progress_interval_s,
-            poll_rate_hz,
-        )
+        limits = _Limits(t0, duration_s, n_polls, progress, progress_interval_s)
+        if tracker is None:
+            stopped_by = _wait_loop(stop, counts, limits)
+        else:
+            stopped_by = _poll_loop(tracker, rec, lock, stop, counts, limits, poll_rate_hz, on_poll)
     except KeyboardInterrupt:
         stopped_by = "interrupt"
     except Exception as exc:  # recorded in the session as how it ended, then raised again
@@ -176,15 +188,17 @@ _ENDED = {
 
 def _finish(tracker, video, rec: Recorder, lock: threading.Lock, stopped_by: str, error) -> None:
     """Stop the sources and close the session, recording how it ended (and the fatal error, if any)."""
-    if stopped_by != "interrupt":
+    if stopped_by != "interrupt" and tracker is not None:
         _write_clock(tracker, rec, lock)
-    events = tracker.drain_events()
+    events = tracker.drain_events() if tracker is not None else []
     if error is not None:
+        dev = tracker.dev if tracker is not None else "video"
         detail = {"error": type(error).__name__, "message": str(error)}
-        events.append({"t_ns": time.monotonic_ns(), "dev": tracker.dev, "type": "error", "detail": detail})
+        events.append({"t_ns": time.monotonic_ns(), "dev": dev, "type": "error", "detail": detail})
     try:
         try:
-            tracker.stop()  # before the manifest hashes the files: the wire transcript is complete
+            if tracker is not None:
+                tracker.stop()  # before the manifest hashes the files: the wire transcript is complete
         except Exception:
             if error is None:
                 raise  # a stop that fails after a fatal error must not hide that error
@@ -206,20 +220,60 @@ def _abandon(tracker, video, rec: Recorder) -> None:
 
 
 def _start(tracker, video, rec: Recorder, wire_file: str | None = None) -> None:
-    if getattr(tracker, "tracker", None) is None and not getattr(tracker, "_frames", None):
-        tracker.start()
-    roms = {t.name: rec.add_rom(t.rom_bytes()) for t in getattr(tracker, "tools", ()) if t.rom is not None}
-    extra = {"wire": wire_file} if wire_file else {}
-    rec.add_tracker(tracker.dev, **tracker.describe(), rom_sha256=roms, **extra)
+    if tracker is not None:
+        if getattr(tracker, "tracker", None) is None and not getattr(tracker, "_frames", None):
+            tracker.start()
+        tools = getattr(tracker, "tools", ())
+        roms = {t.name: rec.add_rom(t.rom_bytes()) for t in tools if t.rom is not None}
+        extra = {"wire": wire_file} if wire_file else {}
+        rec.add_tracker(tracker.dev, **tracker.describe(), rom_sha256=roms, **extra)
     if video is not None:
         video.start()
         for cam in video.cams:
             rec.add_camera(cam, **video.describe_cam(cam))
 
 
-def _poll_loop(
-    tracker, rec, lock, stop, counts, t0, duration_s, n_polls, progress, interval, poll_rate_hz=None
-) -> str:
+@dataclass(frozen=True)
+class _Limits:
+    """When a recording stops (``duration_s``, ``n_polls``) and how it reports (``progress``)."""
+
+    t0: float
+    duration_s: float | None
+    n_polls: int | None
+    progress: object
+    interval_s: float
+
+    def report(self, now: float, polls: int, video_frames: int, rate_hz: float, states, stats) -> None:
+        if self.progress is not None:
+            self.progress(
+                {
+                    "elapsed_s": now - self.t0,
+                    "polls": polls,
+                    "video_frames": video_frames,
+                    "rate_hz": rate_hz,
+                    "states": states,
+                    "stats": stats,
+                }
+            )
+
+
+def _wait_loop(stop, counts, limits: _Limits) -> str:
+    """The main thread of a recording without a tracker: wait for a limit, ``stop`` or the video's end."""
+    last_report = t0 = limits.t0
+    while not stop.wait(0.02):
+        now = time.monotonic()
+        if limits.duration_s is not None and now - t0 >= limits.duration_s:
+            return "limit"
+        if counts.get("video_done"):
+            return "end_of_source"
+        if now - last_report >= limits.interval_s:
+            last_report = now
+            limits.report(now, 0, counts["video"], counts["video"] / max(now - t0, 1e-9), {}, {})
+    return "stop"
+
+
+def _poll_loop(tracker, rec, lock, stop, counts, limits: _Limits, poll_rate_hz=None, on_poll=None) -> str:
+    t0, duration_s, n_polls = limits.t0, limits.duration_s, limits.n_polls
     last_report = last_clock = t0
     err_kind = getattr(tracker, "err_kind", "")
     while not stop.is_set():
@@ -241,22 +295,22 @@ def _poll_loop(
                 rec.write_events(tracker.drain_events())
         counts["polls"] += 1
         counts["dup"] += int(frame.dup.all()) if len(frame) else 0
+        if on_poll is not None:
+            on_poll(frame)
         now = time.monotonic()
         if now - last_clock >= CLOCK_INTERVAL_S:
             last_clock = now
             _write_clock(tracker, rec, lock)
-        if progress is not None and now - last_report >= interval:
+        if now - last_report >= limits.interval_s:
             last_report = now
             stats = getattr(getattr(tracker, "tracker", None), "stats", None)
-            progress(
-                {
-                    "elapsed_s": now - t0,
-                    "polls": counts["polls"],
-                    "video_frames": counts["video"],
-                    "rate_hz": counts["polls"] / max(now - t0, 1e-9),
-                    "states": dict(zip(frame.tools, frame.state, strict=True)),
-                    "stats": stats.__dict__ if stats else {},
-                }
+            limits.report(
+                now,
+                counts["polls"],
+                counts["video"],
+                counts["polls"] / max(now - t0, 1e-9),
+                dict(zip(frame.tools, frame.state, strict=True)),
+                stats.__dict__ if stats else {},
             )
     return "stop"
 

@@ -94,6 +94,10 @@ class CaptureVideoSource(VideoSource):
         Requested frame rate (Hz).
     fourcc : str, optional
         Requested pixel format (``"MJPG"``, ``"YUYV"`` ...).
+    paced : bool
+        A video file only: deliver its frames at the file's nominal frame rate, counted from the first
+        :meth:`grab` (as a camera would), instead of as fast as they decode. For a file that stands in
+        for a camera beside a live tracker.
 
     The options are checked here (an :class:`~endolab.errors.InputError` names the bad one) before
     anything is opened; :meth:`describe` reports what the device granted once started.
@@ -109,19 +113,41 @@ class CaptureVideoSource(VideoSource):
         height: int | None = None,
         fps: float | None = None,
         fourcc: str | None = None,
+        paced: bool = False,
     ):
         check_capture_options(width, height, fps, fourcc)
         backend_code(backend)
-        self.source, self.cam = source, cam
+        self.source, self.cam, self.paced = source, cam, bool(paced)
         self.options = {"backend": backend, "width": width, "height": height, "fps": fps, "fourcc": fourcc}
         self.capture: Capture | None = None
         self._n = 0
         self._t_grab: int | None = None
+        self._period_s: float | None = None
+        self._t0: float | None = None
 
     def start(self) -> None:
+        """Open the device or file.
+
+        Raises
+        ------
+        DeviceError
+            It cannot be opened.
+        InputError
+            ``paced`` for a source that is not a file, or a file without a frame rate.
+        """
         if self.capture is None:
-            self.capture = Capture(self.source, **self.options)
-            self._n = 0
+            capture = Capture(self.source, **self.options)
+            if self.paced:
+                fps = capture.describe()["nominal_fps"]
+                if not capture.is_file or not fps > 0:
+                    capture.close()
+                    why = "is not a video file" if not capture.is_file else "has no frame rate"
+                    raise InputError(
+                        f"cannot pace video source {self.source}: it {why}; pacing is for a video file "
+                        "standing in for a camera (a camera delivers frames at its own rate)"
+                    )
+                self._period_s, self._t0 = 1.0 / fps, None
+            self.capture, self._n = capture, 0
 
     def _started(self) -> Capture:
         if self.capture is None:
@@ -130,7 +156,14 @@ class CaptureVideoSource(VideoSource):
 
     def grab(self) -> int:
         """Grab the next frame without decoding it; returns its ``t_grab_ns`` (host monotonic ns)."""
-        self._t_grab = self._started().grab()
+        capture = self._started()
+        if self._period_s is not None:  # paced: frame n is due n periods after the first grab
+            now = time.monotonic()
+            self._t0 = now if self._t0 is None else self._t0
+            delay = self._t0 + self._n * self._period_s - now
+            if delay > 0:
+                time.sleep(delay)
+        self._t_grab = capture.grab()
         return self._t_grab
 
     def retrieve(self) -> VideoFrame:
@@ -152,7 +185,8 @@ class CaptureVideoSource(VideoSource):
             self.capture = None
 
     def describe(self) -> dict:
-        return {"kind": "video", "source": "capture", **(self.capture.describe() if self.capture else {})}
+        d = {"kind": "video", "source": "capture", **(self.capture.describe() if self.capture else {})}
+        return {**d, "paced": True} if self.paced else d
 
 
 def test_pattern(t_s: float, width: int = 320, height: int = 240) -> np.ndarray:

@@ -629,7 +629,8 @@ class NdiDeviceModel:
     def _cmd_tstart(self, p):
         if p not in ("", "00", "40", "80", "C0"):
             raise EmuError("23")
-        if p in ("80", "C0") and self.profile.name != "vega":
+        restarted = self.clock.tracking_started()  # a scene clocked from TSTART begins now
+        if restarted or (p in ("80", "C0") and self.profile.name != "vega"):
             self.k_origin, self.frame_offset = self._k(), 0
         self.mode = "TRACKING"
         return "OKAY"

@@ -12,6 +12,10 @@ A scenario is a mapping (in a file: JSON, or YAML if PyYAML is installed, read b
                 "trajectory": {"type": "static", "pose": {"t_mm": [30, 0, -350], "q": [1, 0, 0, 0]}}}],
      "faults": [{"fault": "crc_corrupt", "when": {"cmd": "BX", "nth": 10}, "count": 1}]}
 
+``clock`` is ``"real"`` (default: device time from power-up; ``{"mode": "real", "start": "tstart"}``
+counts it from the first ``TSTART``, so a scripted trajectory starts when tracking does) or
+``"virtual"`` (moved only by the control API or, with ``step_on_poll``, one frame per poll).
+
 Without ``tools``, :func:`default_tools` puts ``n_tools`` (default 2) static tools near the middle
 of the device's measurement volume. Passive (Polaris) tools use a generic marker geometry of
 :mod:`endolab.sim.trackers` (key ``geometry``) and get a generated ``.rom`` (:func:`tool_roms`).
@@ -159,7 +163,7 @@ def build_device(
             _value(clk, "scale", 1.0, float, low=1e-9), step_on_poll=bool(clk.get("step_on_poll", False))
         )
         if clk.get("mode", "real") == "virtual"
-        else RealClock()
+        else RealClock(start=clk.get("start", "power-up"))
     )
     comm = sc.get("comm", {}) or {}
     if not isinstance(comm, Mapping):

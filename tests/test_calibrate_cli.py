@@ -268,7 +268,7 @@ def test_pivot_bad_inputs_are_one_line_with_their_status_and_leave_nothing(tmp_p
     assert main([*base, "--poses", str(tmp_path / "poses.json")]) == EXIT["input"]
     _one_error_line(capsys, "does not exist")
     assert main([*base, "--session", str(tmp_path)]) == EXIT["input"]
-    _one_error_line(capsys, "not an endolab session")
+    _one_error_line(capsys, "--session", "is not a recorded session")
     assert not out.exists() and not list(tmp_path.glob(".*tmp"))
 
 

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import DataError, DetectionError, InputError
+from ..errors import DetectionError, InputError
 
 __all__ = [
     "OUTLIER_FACTOR",
@@ -40,6 +40,7 @@ __all__ = [
     "describe_pattern",
     "detect_folder",
     "calibrate_camera_folder",
+    "calibrate_camera_detections",
     "load_tool_poses",
     "calibrate_pivot_poses",
     "calibrate_hand_eye_poses",
@@ -246,12 +247,48 @@ def calibrate_camera_folder(
     DetectionError
         The pattern found in no image.
     """
-    from ..io.calibration_files import from_results
     from ..io.calibration_inputs import files_sha256
-    from ..solvers.camera_calib import calibrate_camera
 
     found = detect_folder(folder, pattern, progress=progress)
     _check_camera_views(found, pattern, folder)
+    return calibrate_camera_detections(
+        found,
+        pattern,
+        n_dist=n_dist,
+        fix_aspect_ratio=fix_aspect_ratio,
+        fix_principal_point=fix_principal_point,
+        data_sha256=files_sha256(found.files),
+    )
+
+
+def calibrate_camera_detections(
+    found: FolderDetections,
+    pattern,
+    *,
+    n_dist: int = 5,
+    fix_aspect_ratio: bool = False,
+    fix_principal_point: bool = False,
+    data_sha256: str | None = None,
+) -> CalibrationRun:
+    """Zhang's calibration from detections already made (a folder's, or a session's views).
+
+    Parameters
+    ----------
+    found : FolderDetections
+        At least 3 views with the pattern (``files`` may name views that are not files).
+    pattern : Chessboard or CharucoBoard
+    n_dist, fix_aspect_ratio, fix_principal_point
+        As :func:`calibrate_camera_folder`.
+    data_sha256 : str, optional
+        Checksum of the data the detections came from.
+
+    Returns
+    -------
+    CalibrationRun
+    """
+    from ..io.calibration_files import from_results
+    from ..solvers.camera_calib import calibrate_camera
+
     names = list(found.detections)
     dets = [found.detections[n] for n in names]
     result = calibrate_camera(
@@ -275,7 +312,7 @@ def calibrate_camera_folder(
         "views_rejected": dict(found.rejected),
         "outlier_views": [n for n, o in zip(names, result.outlier_views, strict=True) if o],
     }
-    record = from_results(result, data_sha256=files_sha256(found.files), bound=bound, extra=extra)
+    record = from_results(result, data_sha256=data_sha256, bound=bound, extra=extra)
     report = _camera_report(result, names, dets, found, pattern)
     return CalibrationRun(record, result, report, bound)
 
@@ -341,7 +378,6 @@ def load_tool_poses(*, session=None, poses=None, tool: str | None = None, dev: s
         A damaged session or file, or one with no tool recorded.
     """
     from ..io.calibration_inputs import ToolPoses, read_tool_poses
-    from ..io.session import Session
 
     if (session is None) == (poses is None):
         raise InputError(
@@ -349,25 +385,13 @@ def load_tool_poses(*, session=None, poses=None, tool: str | None = None, dev: s
         )
     if poses is not None:
         return read_tool_poses(poses, tool)
-    s = Session(session)
-    if dev not in s.trackers:
-        have = ", ".join(s.trackers) or "none"
-        raise InputError(f"session {session} has no tracker {dev!r} (it has: {have}); check --dev")
-    frames = s.tracker_frames(dev)
-    tools = list(dict.fromkeys(t for f in frames for t in f.tools))
-    if not tools:
-        raise DataError(f"session {session} recorded no tool on {dev}; record the tool while pivoting it")
-    if tool is None:
-        if len(tools) > 1:
-            raise InputError(
-                f"session {session} tracked {len(tools)} tools ({', '.join(tools)}); pick one with "
-                "--tool NAME"
-            )
-        tool = tools[0]
-    elif tool not in tools:
-        raise InputError(f"session {session} has no tool {tool!r} (it has: {', '.join(tools)}); check --tool")
+    from .session_views import open_session, pick_session_tool
+
+    s = open_session(session)
+    tool = pick_session_tool(s, tool, dev)
     t, T, _, _ = s.track(tool, dev)
-    return ToolPoses(T, t - (t[0] if len(t) else 0.0), tool, tuple(tools), "session")
+    tools = tuple(dict.fromkeys(t for f in s.tracker_frames(dev) for t in f.tools))
+    return ToolPoses(T, t - (t[0] if len(t) else 0.0), tool, tools, "session")
 
 
 def _valid_poses(poses) -> tuple[np.ndarray, np.ndarray]:

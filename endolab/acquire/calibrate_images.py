@@ -16,7 +16,13 @@ import numpy as np
 from ..errors import ConvergenceError, DegenerateInputError, DetectionError, InputError
 from .calibrate import CalibrationRun, Progress, describe_pattern, detect_folder
 
-__all__ = ["PatternPoses", "pose_folder", "calibrate_hand_eye_images"]
+__all__ = [
+    "PatternPoses",
+    "pose_folder",
+    "pose_detections",
+    "calibrate_hand_eye_images",
+    "calibrate_hand_eye_posed",
+]
 
 
 @dataclass(frozen=True)
@@ -72,13 +78,37 @@ def pose_folder(folder, pattern, camera, *, progress: Progress | None = None) ->
     DataError
         An image that cannot be decoded.
     """
+    found = detect_folder(folder, pattern, progress=progress)
+    return pose_detections(found, camera, where=f"the images in {folder}")
+
+
+def pose_detections(found, camera, *, where: str) -> PatternPoses:
+    """The pattern's pose ``T_cam_grid`` by PnP in each view of ``found`` that detected it.
+
+    Parameters
+    ----------
+    found : endolab.acquire.calibrate.FolderDetections
+        Views in order (``files``; a session's views are named, not files), their detections by name.
+    camera : endolab.camera.CameraModel
+    where : str
+        The views, as the error names them (``"the images in views/"``).
+
+    Returns
+    -------
+    PatternPoses
+        As :func:`pose_folder`.
+
+    Raises
+    ------
+    InputError
+        The views are of another size than ``camera``'s.
+    """
     from ..solvers.pnp import solve_pnp
 
-    found = detect_folder(folder, pattern, progress=progress)
     size = found.image_size
     if size is not None and camera.image_size is not None and tuple(camera.image_size) != tuple(size):
         raise InputError(
-            f"the images in {folder} are {size[0]}x{size[1]} px but the camera calibration is for "
+            f"{where} are {size[0]}x{size[1]} px but the camera calibration is for "
             f"{camera.image_size[0]}x{camera.image_size[1]} px; pass this camera's calibration (--camera)"
         )
     n = len(found.files)
@@ -142,8 +172,7 @@ def calibrate_hand_eye_images(
     DegenerateInputError
         Rotations about one axis only, or pure translations.
     """
-    from ..io.calibration_inputs import ToolPoses, files_sha256
-    from .calibrate import calibrate_hand_eye_poses
+    from ..io.calibration_inputs import files_sha256
 
     poses = pose_folder(folder, pattern, camera, progress=progress)
     n, m = len(poses.files), len(scope.T_tracker_tool)
@@ -152,10 +181,53 @@ def calibrate_hand_eye_images(
             f"{n} images in {folder} but {m} scope poses; the views are paired by order (images by name), "
             "so give one scope pose per image"
         )
+    sigmas = {"tracker_sigma": tracker_sigma, "camera_sigma": camera_sigma}
+    where = f"images in {folder}"
+    return calibrate_hand_eye_posed(scope, poses, pattern, method, where, files_sha256(poses.files), **sigmas)
+
+
+def calibrate_hand_eye_posed(
+    scope,
+    poses: PatternPoses,
+    pattern,
+    method: str = "tsai",
+    where: str = "views",
+    data_sha256: str | None = None,
+    *,
+    tracker_sigma: tuple[float, float] = (0.25, 0.005),
+    camera_sigma: tuple[float, float] = (0.5, 0.005),
+) -> CalibrationRun:
+    """Hand-eye calibration (AX = XB) from the scope's poses and the pattern's PnP poses, view by view.
+
+    Parameters
+    ----------
+    scope : endolab.io.calibration_inputs.ToolPoses
+        ``T_tracker_scope`` per view (mm), as many as ``poses.files``.
+    poses : PatternPoses
+        From :func:`pose_folder` or :func:`pose_detections`.
+    pattern, method, tracker_sigma, camera_sigma
+        As :func:`calibrate_hand_eye_images`.
+    where : str
+        The views, as the errors name them (``"images in views/"``).
+    data_sha256 : str, optional
+
+    Returns
+    -------
+    CalibrationRun
+
+    Raises
+    ------
+    DetectionError
+        The pattern posed in no view.
+    """
+    from ..io.calibration_inputs import ToolPoses
+    from .calibrate import calibrate_hand_eye_poses
+
+    n = len(poses.files)
     ok = np.isfinite(poses.rms_px)
     if not ok.any():
         raise DetectionError(
-            f"the {describe_pattern(pattern)} gave a pose in none of the {n} images in {folder}; check the "
+            f"the {describe_pattern(pattern)} gave a pose in none of the {n} {where}; check the "
             "pattern options (--chessboard counts inner corners) and that the board is fully in view"
         )
     names = [p.name for p in poses.files]
@@ -175,7 +247,7 @@ def calibrate_hand_eye_images(
         camera_sigma=camera_sigma,
         view_names=names,
         extra=extra,
-        data_sha256=files_sha256(poses.files),
+        data_sha256=data_sha256,
     )
     rms = poses.rms_px[ok]
     summary = (
@@ -183,7 +255,7 @@ def calibrate_hand_eye_images(
         ("pattern", describe_pattern(pattern)),
         (
             "PnP reprojection RMS",
-            f"median {np.median(rms):.3f} px, largest {np.max(rms):.3f} px ({int(ok.sum())} of {n} images)",
+            f"median {np.median(rms):.3f} px, largest {np.max(rms):.3f} px ({int(ok.sum())} of {n} views)",
         ),
     )
     if poses.rejected:

@@ -18,7 +18,7 @@ import numpy as np
 from ..errors import InputError
 from .calibrate import CalibrationReport, CalibrationRun, describe_pattern
 
-__all__ = ["SIC_MODELS", "calibrate_single_image_file"]
+__all__ = ["SIC_MODELS", "calibrate_single_image_file", "calibrate_single_image_detection"]
 
 #: ``--model`` names and the radial models of :data:`endolab.solvers.sic.RADIAL_MODELS` they ask for.
 SIC_MODELS = {"div1": "div1", "div2": "div2", "kb": "kb2", "poly2": "poly2"}
@@ -62,11 +62,9 @@ def calibrate_single_image_file(path, pattern, *, models=("div1", "div2", "kb", 
     """
     from pathlib import Path
 
-    from ..io.calibration_files import from_results
     from ..io.calibration_inputs import files_sha256, read_image
-    from ..solvers.sic import calibrate_single_image
 
-    try_models = _models(models)
+    _models(models)
     describe_pattern(pattern)
     path = Path(path)
     if not path.is_file():
@@ -74,6 +72,33 @@ def calibrate_single_image_file(path, pattern, *, models=("div1", "div2", "kb", 
     img = read_image(path)
     det = pattern.detect(img)
     size = (int(img.shape[1]), int(img.shape[0]))
+    return calibrate_single_image_detection(det, size, path.name, pattern, models, files_sha256([path]))
+
+
+def calibrate_single_image_detection(
+    det, size, name: str, pattern, models=("div1", "div2", "kb", "poly2"), data_sha256: str | None = None
+) -> CalibrationRun:
+    """Single-image calibration from the pattern detected in one image (a file's, or a session's frame).
+
+    Parameters
+    ----------
+    det : endolab.patterns.detection.Detection
+    size : tuple of int
+        ``(width, height)`` px of the image.
+    name : str
+        The image, as the report names it.
+    pattern, models
+        As :func:`calibrate_single_image_file`.
+    data_sha256 : str, optional
+
+    Returns
+    -------
+    CalibrationRun
+    """
+    from ..io.calibration_files import from_results
+    from ..solvers.sic import calibrate_single_image
+
+    try_models = _models(models)
     result = calibrate_single_image(det.object_points, det.image_points, size, models=try_models)
     bound = {
         "name": "Cramer-Rao SD at the estimate (sigma^2 (J^T J)^-1, corner noise from the residuals; "
@@ -85,14 +110,14 @@ def calibrate_single_image_file(path, pattern, *, models=("div1", "div2", "kb", 
     extra = {
         "procedure": "single-image",
         "pattern": describe_pattern(pattern),
-        "image": path.name,
+        "image": name,
         "models_tried": ["div1", *try_models],
         "bic": {k: float(v) for k, v in result.bic.items()},
         "gates": {k: list(v) for k, v in result.gates.items()},
         "outlier_corners": [int(i) for i in np.asarray(det.ids)[~result.inliers]],
     }
-    record = from_results(result, data_sha256=files_sha256([path]), bound=bound, extra=extra)
-    return CalibrationRun(record, result, _report(result, det, path.name, size, pattern), bound)
+    record = from_results(result, data_sha256=data_sha256, bound=bound, extra=extra)
+    return CalibrationRun(record, result, _report(result, det, name, size, pattern), bound)
 
 
 def _report(result, det, name: str, size: tuple[int, int], pattern) -> CalibrationReport:

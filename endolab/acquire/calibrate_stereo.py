@@ -22,7 +22,7 @@ from .calibrate import (
     flag_outliers,
 )
 
-__all__ = ["SPLITS", "split_frame", "calibrate_stereo_images"]
+__all__ = ["SPLITS", "split_frame", "detect_pair", "calibrate_stereo_images", "calibrate_stereo_views"]
 
 #: How one frame holds both images: ``side-by-side`` (left | right), ``top-bottom`` (left over right).
 SPLITS = ("side-by-side", "top-bottom")
@@ -63,9 +63,42 @@ def _pairs(left, right, split):
 
 
 def _common(dl, dr):
-    """Object points and both image points of the ids detected in both images."""
+    """The ids detected in both images, their object points and both images' points."""
     ids, il, ir = np.intersect1d(np.asarray(dl.ids), np.asarray(dr.ids), return_indices=True)
-    return np.asarray(dl.object_points)[il], np.asarray(dl.image_points)[il], np.asarray(dr.image_points)[ir]
+    obj = np.asarray(dl.object_points)[il]
+    return ids, obj, np.asarray(dl.image_points)[il], np.asarray(dr.image_points)[ir]
+
+
+def detect_pair(pattern, left, right) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The pattern's points seen in both images of a stereo pair.
+
+    Parameters
+    ----------
+    pattern : Chessboard or CharucoBoard
+    left, right : numpy.ndarray
+        The two images.
+
+    Returns
+    -------
+    ids : numpy.ndarray of int, shape (M,)
+        The pattern's ids of the points, M >= 6.
+    object_points : numpy.ndarray, shape (M, 3)
+        Grid frame (mm).
+    uv_left, uv_right : numpy.ndarray, shape (M, 2)
+        Pixels (px).
+
+    Raises
+    ------
+    DetectionError
+        The pattern is not in both images, its placement is ambiguous, or fewer than 6 points are common.
+    """
+    dl, dr = pattern.detect(left), pattern.detect(right)
+    if not (dl.absolute_ids and dr.absolute_ids):
+        raise DetectionError("the pattern's placement is ambiguous (symmetric or partial board)")
+    ids, obj, pl, pr = _common(dl, dr)
+    if len(obj) < 6:
+        raise DetectionError(f"only {len(obj)} points found in both images")
+    return ids, obj, pl, pr
 
 
 def _detect_pairs(pairs, n, pattern, progress):
@@ -81,18 +114,9 @@ def _detect_pairs(pairs, n, pattern, progress):
             )
         size = this
         try:
-            dl, dr = pattern.detect(a), pattern.detect(b)
+            views.append((name, *detect_pair(pattern, a, b)[1:]))
         except DetectionError as exc:
             rejected[name] = str(exc)
-            continue
-        if not (dl.absolute_ids and dr.absolute_ids):
-            rejected[name] = "the pattern's placement is ambiguous (symmetric or partial board)"
-            continue
-        obj, pl, pr = _common(dl, dr)
-        if len(obj) < 6:
-            rejected[name] = f"only {len(obj)} points found in both images"
-            continue
-        views.append((name, obj, pl, pr))
     if progress is not None:
         progress(n, n, "")
     return views, rejected, size
@@ -137,14 +161,55 @@ def calibrate_stereo_images(
     DetectionError
         The pattern found in both images of no pair.
     """
-    from ..io.calibration_files import from_results
     from ..io.calibration_inputs import files_sha256
-    from ..solvers.camera_calib import calibrate_stereo
 
-    what = describe_pattern(pattern)
+    describe_pattern(pattern)
     files, pairs = _pairs(left, right, split)
     n = len(files) if split is not None else len(files) // 2
     views, rejected, size = _detect_pairs(pairs, n, pattern, progress)
+    sha = files_sha256(files)
+    return calibrate_stereo_views(
+        views, pattern, size, n_pairs=n, rejected=rejected, split=split, n_dist=n_dist, data_sha256=sha
+    )
+
+
+def calibrate_stereo_views(
+    views,
+    pattern,
+    size,
+    *,
+    n_pairs: int,
+    rejected: dict | None = None,
+    split: str | None = None,
+    n_dist: int = 5,
+    data_sha256: str | None = None,
+) -> CalibrationRun:
+    """Stereo calibration from the points detected in pairs (:func:`detect_pair`).
+
+    Parameters
+    ----------
+    views : list of (str, numpy.ndarray, numpy.ndarray, numpy.ndarray)
+        Per pair: its name, the object points (M, 3) mm and both images' points (M, 2) px.
+    pattern : Chessboard or CharucoBoard
+    size : tuple of int
+        ``(width, height)`` px of each camera's images.
+    n_pairs : int
+        Pairs read (the report's denominator).
+    rejected : dict of str to str, optional
+        Pairs not used and why.
+    split, n_dist
+        As :func:`calibrate_stereo_images`.
+    data_sha256 : str, optional
+
+    Returns
+    -------
+    CalibrationRun
+        As :func:`calibrate_stereo_images`.
+    """
+    from ..io.calibration_files import from_results
+    from ..solvers.camera_calib import calibrate_stereo
+
+    what, n, rejected = describe_pattern(pattern), n_pairs, dict(rejected or {})
     if not views:
         raise DetectionError(
             f"the {what} was found in both images of none of the {n} pairs; check the pattern options "
@@ -170,7 +235,7 @@ def calibrate_stereo_images(
         "views_rejected": rejected,
         "outlier_views": [v for v, o in zip(names, out, strict=True) if o],
     }
-    record = from_results(result, data_sha256=files_sha256(files), extra=extra)
+    record = from_results(result, data_sha256=data_sha256, extra=extra)
     report = _stereo_report(result, views, rejected, size, what, per_view, res, out, n)
     return CalibrationRun(record, result, report, {})
 

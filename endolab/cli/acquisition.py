@@ -8,7 +8,16 @@ import sys
 from ..errors import InputError
 from ..io.video import BACKENDS
 
-__all__ = ["add_acquisition_commands", "positive_float", "positive_int"]
+__all__ = [
+    "add_acquisition_commands",
+    "add_tracker_options",
+    "add_camera_options",
+    "tracker_source",
+    "capture_source",
+    "start_camera",
+    "positive_float",
+    "positive_int",
+]
 
 
 def positive_float(text: str) -> float:
@@ -72,48 +81,125 @@ def _progress_line(p: dict) -> None:
     sys.stderr.flush()
 
 
-def _tracker_source(args):
+def add_tracker_options(p, *, tool: bool = True) -> None:
+    """The tracker options of ``endolab record`` (and of ``calibrate``'s live form): ``--url``, ``--tool``
+    (unless ``tool`` is False: the parser has its own), ``--baud``, ``--emulate``, ``--scenario``."""
+    p.add_argument("--url", help="tracker: serial port or socket://host:8765")
+    if tool:
+        p.add_argument(
+            "--tool", action="append", metavar="NAME[=ROM]", help="tool to track (repeat); .rom for PVWR"
+        )
+    p.add_argument("--baud", type=int, default=115200, help="tracker: serial baud rate (115200)")
+    p.add_argument(
+        "--emulate", metavar="DEVICE", help="record from the emulator (aurora, spectra, vicra, vega)"
+    )
+    p.add_argument("--scenario", help="emulator scenario file")
+
+
+def add_camera_options(p, *, layout: str | None = "--stereo") -> None:
+    """The camera options of ``endolab record`` (and of ``calibrate``'s live form): ``--video``,
+    ``--video-right``, the one-device stereo split (option ``layout``, None: the parser has its own),
+    the capture requests and ``--video-paced``."""
+    p.add_argument("--video", metavar="SRC", help="camera: device index, file or URL")
+    p.add_argument(
+        "--video-right", metavar="SRC", help="stereo from two devices: the right camera (--video is the left)"
+    )
+    if layout is not None:
+        p.add_argument(
+            layout,
+            choices=("side-by-side", "top-bottom"),
+            help="stereo from one device: split each --video frame into views 'left' and 'right'",
+        )
+    p.add_argument("--fps", type=positive_float, help="camera frame rate to request (Hz)")
+    p.add_argument("--width", type=positive_int, help="camera frame width to request (px)")
+    p.add_argument("--height", type=positive_int, help="camera frame height to request (px)")
+    p.add_argument("--fourcc", type=_fourcc, help="camera pixel format to request, e.g. MJPG or YUYV")
+    p.add_argument(
+        "--backend",
+        choices=sorted(BACKENDS),
+        help="OpenCV capture backend (default: OpenCV's choice); the manifest records what was granted",
+    )
+    p.add_argument(
+        "--video-paced",
+        action="store_true",
+        help="--video is a file standing in for a camera: deliver its frames at its frame rate",
+    )
+
+
+def tracker_source(args, tools=(), *, names_select: bool = False):
+    """The tracker of ``--url`` or ``--emulate``, or None if neither is given.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        With the options of :func:`add_tracker_options`.
+    tools : sequence of str
+        ``NAME[=ROM]`` specs to load onto a tracker given by ``--url``.
+    names_select : bool
+        With ``--emulate``, a spec without ``=ROM`` only selects one of the emulator's tools (calibrate's
+        ``--tool NAME``) instead of being refused.
+    """
     from ..acquire import EmulatedTrackerSource, LiveTrackerSource
     from ..io.ndi import ToolSpec
 
+    tools = [t for t in tools or () if t]
     if args.emulate:
-        if args.tool:
+        if any("=" in t for t in tools) or (tools and not names_select):
             raise InputError(
                 "--tool loads tool definitions onto a tracker given by --url; the emulator's tools come "
                 "from its device profile and --scenario: drop --tool or use --url"
             )
         return EmulatedTrackerSource(args.emulate, scenario=args.scenario)
     if not args.url:
-        raise InputError("record needs --url URL (a serial port or socket://host:8765) or --emulate DEVICE")
-    tools = []
-    for spec in args.tool or []:
+        return None
+    specs = []
+    for spec in tools:
         name, _, rom = spec.partition("=")
-        tools.append(ToolSpec(name, rom=rom or None))
-        tools[-1].rom_bytes()  # a missing or foreign .rom is refused before anything connects
-    return LiveTrackerSource(args.url, tools, baud=args.baud)
+        specs.append(ToolSpec(name, rom=rom or None))
+        specs[-1].rom_bytes()  # a missing or foreign .rom is refused before anything connects
+    return LiveTrackerSource(args.url, specs, baud=args.baud)
 
 
-def _capture_source(args):
-    """The camera of ``record --video``: one device, split in software with ``--stereo``, or two."""
+def capture_source(args, layout: str | None):
+    """The camera of ``--video``: one device, split in software by ``layout``, or two (``--video-right``);
+    None without ``--video``."""
     from ..acquire import CaptureVideoSource, SplitVideoSource, StereoVideoSource
 
+    if args.video is None:
+        if args.video_right is not None:
+            raise InputError("--video-right is the right camera of a pair: give the left one with --video")
+        return None
     opts = {
         "backend": args.backend,
         "width": args.width,
         "height": args.height,
         "fps": args.fps,
         "fourcc": args.fourcc,
+        "paced": args.video_paced,
     }
     if args.video_right is not None:
-        if args.stereo:
-            raise InputError("--video-right is a second device: drop --stereo (which splits one frame)")
+        if layout:
+            raise InputError(
+                "--video-right is a second device: do not also split one device's frames (--stereo, --split)"
+            )
         return StereoVideoSource(
             CaptureVideoSource(args.video, cam="left", **opts),
             CaptureVideoSource(args.video_right, cam="right", **opts),
         )
-    if args.stereo:
-        return SplitVideoSource(CaptureVideoSource(args.video, **opts), args.stereo)
+    if layout:
+        return SplitVideoSource(CaptureVideoSource(args.video, **opts), layout)
     return CaptureVideoSource(args.video, **opts)
+
+
+def start_camera(video, args) -> None:
+    """Open the camera before the tracker's slower bring-up: a wrong ``--video`` fails at once, named."""
+    from ..errors import DeviceError
+
+    try:
+        video.start()
+    except DeviceError as exc:
+        which = "--video/--video-right" if args.video_right is not None else "--video"
+        raise DeviceError(f"{which}: {exc}") from None
 
 
 def _interrupt(*_):
@@ -128,14 +214,17 @@ def _record(args) -> int:
     signal.signal(signal.SIGINT, signal.default_int_handler)  # even when started with SIGINT ignored
     signal.signal(signal.SIGTERM, _interrupt)  # SIGTERM stops as cleanly as Ctrl-C
 
-    video = None
-    if args.video is not None:
-        video = _capture_source(args)
-    elif args.simulate_video:
+    tracker = tracker_source(args, args.tool)
+    if tracker is None:
+        raise InputError("record needs --url URL (a serial port or socket://host:8765) or --emulate DEVICE")
+    video = capture_source(args, args.stereo)
+    if video is None and args.simulate_video:
         video = SimulatedVideoSource(fps=args.fps or 30.0)
+    if video is not None:
+        start_camera(video, args)
     summary = record_session(
         args.out,
-        _tracker_source(args),
+        tracker,
         video,
         duration_s=args.duration,
         n_polls=args.polls,
@@ -274,37 +363,10 @@ def add_acquisition_commands(sub) -> None:
 
     rec = sub.add_parser("record", help="record a tracker (and a camera) into a crash-safe session folder")
     rec.add_argument("--out", required=True, help="parent folder of the new session")
-    rec.add_argument("--url", help="tracker: serial port or socket://host:8765")
+    add_tracker_options(rec)
+    add_camera_options(rec)
     rec.add_argument(
-        "--tool", action="append", metavar="NAME[=ROM]", help="tool to track (repeat); .rom for PVWR"
-    )
-    rec.add_argument("--baud", type=int, default=115200)
-    rec.add_argument(
-        "--emulate", metavar="DEVICE", help="record from the emulator (aurora, spectra, vicra, vega)"
-    )
-    rec.add_argument("--scenario", help="emulator scenario file")
-    rec.add_argument("--video", metavar="SRC", help="camera: device index, file or URL")
-    rec.add_argument(
-        "--video-right", metavar="SRC", help="stereo from two devices: the right camera (--video is the left)"
-    )
-    rec.add_argument(
-        "--stereo",
-        choices=("side-by-side", "top-bottom"),
-        help="stereo from one device: split each --video frame into views 'left' and 'right'",
-    )
-    rec.add_argument("--simulate-video", action="store_true", help="record the simulated camera")
-    rec.add_argument(
-        "--fps",
-        type=positive_float,
-        help="camera frame rate to request (Hz; simulated camera: 30 by default)",
-    )
-    rec.add_argument("--width", type=positive_int, help="camera frame width to request (px)")
-    rec.add_argument("--height", type=positive_int, help="camera frame height to request (px)")
-    rec.add_argument("--fourcc", type=_fourcc, help="camera pixel format to request, e.g. MJPG or YUYV")
-    rec.add_argument(
-        "--backend",
-        choices=sorted(BACKENDS),
-        help="OpenCV capture backend (default: OpenCV's choice); the manifest records what was granted",
+        "--simulate-video", action="store_true", help="record the simulated camera (at --fps, 30 by default)"
     )
     rec.add_argument("--duration", type=positive_float, help="seconds to record (default: until Ctrl-C)")
     rec.add_argument("--polls", type=positive_int, help="tracker polls to record")

@@ -1,0 +1,192 @@
+"""A tracked scope held still at a few stations in front of a still chessboard: the NDI emulator's scenario
+and the scope camera's video, rendered by the simulator for the same scene, with the truth kept beside.
+
+* **Truth**: the camera (``K_TRUE``, ``DIST_TRUE``, 640 x 480), ``T_scope_cam`` (``X_TRUE``), the board's
+  pose ``T_tracker_grid`` (``W_TRUE``, chosen so that the first station's scope pose is the identity at
+  1.5 m in front of the Spectra, its markers facing the tracker).
+* **Stations**: the camera 420 mm from the board, tilted by ``ANGLES``; the scope ``T_tracker_scope =
+  W X^-1 C^-1``-style (``A = W inv(C) inv(X)``) held for ``HOLD_S`` and moved to the next in ``MOVE_S``
+  (the emulator's keyframes: linear position, slerp rotation).
+* **Video** (:func:`write_video`, lossless FFV1): while the scope holds, the board rendered through the
+  true camera (2 grey levels of sensor noise), except for ``MARGIN_S`` at both ends of a hold (blank:
+  a camera/tracker start offset smaller than that cannot pair a view with another station's pose);
+  in the middle of each move two frames of the board seen from the moving scope (they must be refused
+  as moving, not detected as views); blank elsewhere.
+
+The emulator's tool is the scope's marker (``generic_scope_marker``); its measured poses carry the
+Spectra's systematic field and jitter (``noise`` on), which bound how close the hand-eye can come.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from endolab import se3
+
+K_TRUE = np.array([[600.0, 0.0, 321.0], [0.0, 600.0, 238.0], [0.0, 0.0, 1.0]])
+DIST_TRUE = np.array([-0.1, 0.02, 0.0, 0.0, 0.0])
+SIZE = (640, 480)
+#: T_scope_cam: the camera 180 mm ahead of the marker, looking away from the tracker.
+X_TRUE = se3.from_R_t(
+    se3.exp_so3(np.radians([180.0, 0.0, 0.0])) @ se3.exp_so3(np.radians([3.0, -2.0, 1.5])),
+    [4.0, -12.0, -180.0],
+)
+ANGLES = [
+    (0, 0, 0),
+    (25, 0, 5),
+    (-25, 5, -5),
+    (0, 25, 10),
+    (5, -25, 0),
+    (20, 20, 30),
+    (-20, -20, -20),
+    (20, -20, 45),
+]
+HOLD_S, MOVE_S, MARGIN_S = 1.0, 0.5, 0.2
+FPS = 10.0
+DISTANCE_MM = 420.0
+
+
+def board():
+    from endolab.patterns import Chessboard
+
+    return Chessboard(9, 6, 25.0)  # 9 + 6 odd: a whole view has absolute ids
+
+
+def camera():
+    from endolab.camera import CameraModel
+
+    return CameraModel(K_TRUE, DIST_TRUE, SIZE)
+
+
+def T_cam_grid(angles_deg) -> np.ndarray:
+    """The board seen tilted by ``angles_deg`` (rotation vector, deg) at ``DISTANCE_MM``, centred."""
+    p = board().points_grid
+    centre = (p.max(axis=0) + p.min(axis=0)) / 2
+    R = se3.exp_so3(np.radians(angles_deg))
+    return se3.from_R_t(R, -R @ centre + np.array([0.0, 0.0, DISTANCE_MM]))
+
+
+def truth():
+    """``(X, W, A)``: T_scope_cam, T_tracker_grid, and the stations' T_tracker_scope (S, 4, 4)."""
+    C = np.stack([T_cam_grid(a) for a in ANGLES])
+    A0 = se3.from_R_t(np.eye(3), [0.0, 0.0, -1500.0])
+    W = A0 @ X_TRUE @ C[0]
+    A = np.stack([W @ se3.inv(c) @ se3.inv(X_TRUE) for c in C])
+    return X_TRUE, W, A
+
+
+def timeline():
+    """Keyframe times (s) and poses: hold each station ``HOLD_S``, move ``MOVE_S`` to the next."""
+    _, _, A = truth()
+    t, T = [], []
+    for k, a in enumerate(A):
+        start = k * (HOLD_S + MOVE_S)
+        t += [start, start + HOLD_S]
+        T += [a, a]
+    return np.array(t), np.stack(T)
+
+
+def duration_s() -> float:
+    return len(ANGLES) * (HOLD_S + MOVE_S) - MOVE_S
+
+
+def scope_pose(t_s: float) -> np.ndarray:
+    """The scope's true pose at scene time ``t_s`` (the emulator's keyframe interpolation)."""
+    t, T = timeline()
+    return se3.interpolate_poses(t, T, [min(max(t_s, t[0]), t[-1])])[0]
+
+
+def scenario(*, clock) -> dict:
+    """The emulator's scenario: the Spectra, the scope marker on the stations' keyframes."""
+    t, T = timeline()
+    poses = []
+    for M in T:
+        q, p = se3.to_quat_wxyz(M)
+        poses.append({"t_mm": [float(v) for v in p], "q": [float(v) for v in q]})
+    tool = {
+        "name": "scope",
+        "kind": "passive",
+        "geometry": "generic_scope_marker",
+        "trajectory": {"type": "keyframes", "t_s": [float(v) for v in t], "poses": poses},
+    }
+    return {"device": "spectra", "seed": 3, "tools": [tool], "clock": clock}
+
+
+def frame_kind(t_s: float) -> str:
+    """What the camera shows at scene time ``t_s``: ``"view"``, ``"moving"`` or ``"blank"``."""
+    period = HOLD_S + MOVE_S
+    k, phase = divmod(t_s, period)
+    if MARGIN_S <= phase <= HOLD_S - MARGIN_S and k < len(ANGLES):
+        return "view"
+    if HOLD_S + 0.15 <= phase <= HOLD_S + 0.35 and k < len(ANGLES) - 1:
+        return "moving"
+    return "blank"
+
+
+def write_video(path, *, seed: int = 0):
+    """The scope camera's video of the scene (FFV1), one frame per ``1 / FPS`` from scene time 0."""
+    from endolab.io.video import VideoFileWriter
+    from endolab.sim.render import render_pattern
+
+    rng = np.random.default_rng(seed)
+    X, W, _ = truth()
+    cam, b = camera(), board()
+    cache = {}
+    n = int(np.ceil(duration_s() * FPS)) + 1
+    with VideoFileWriter(path, FPS, SIZE) as w:
+        for i in range(n):
+            t = i / FPS
+            kind = frame_kind(t)
+            if kind == "blank":
+                img = np.full((SIZE[1], SIZE[0]), 128.0)
+            else:
+                key = int(t // (HOLD_S + MOVE_S)) if kind == "view" else i
+                if key not in cache:
+                    C = se3.inv(X) @ se3.inv(scope_pose(t)) @ W  # T_cam_grid
+                    cache[key] = render_pattern(b, cam, C).astype(float)
+                img = cache[key]
+            noisy = np.clip(np.rint(img + rng.normal(0.0, 2.0, img.shape)), 0, 255).astype(np.uint8)
+            w.write(noisy)
+    return path
+
+
+def record_on_scene_clock(root, video_path, *, session_id: str = "session", rate_hz: float = 60.0):
+    """Record the scene into a session through the real parts, on the emulator's virtual clock.
+
+    The tracker is the emulator process read by the NDI driver (:class:`EmulatedTrackerSource`), polled
+    once per device frame at scene time ``(j + 0.5) / rate_hz``; the camera is ``video_path`` read by
+    :class:`CaptureVideoSource`; both written by the session :class:`Recorder`. So that the test runs in
+    a few seconds instead of the scene's real time, every record's host time is the scene time (from
+    a common origin): the session is what a recording of the scene in real time would be, without a
+    camera/tracker latency.
+    """
+    import dataclasses
+    import time
+
+    from endolab.acquire import CaptureVideoSource, EmulatedTrackerSource
+    from endolab.io.session import Recorder
+
+    t0 = time.monotonic_ns()
+
+    def ns(t):
+        return t0 + int(round(t * 1e9))
+
+    clock = {"mode": "virtual", "scale": 1000.0}
+    with (
+        EmulatedTrackerSource("spectra", scenario=scenario(clock=clock)) as trk,
+        CaptureVideoSource(str(video_path)) as video,
+        Recorder(root, session_id=session_id) as rec,
+    ):
+        rec.add_tracker(trk.dev, **trk.describe())
+        rec.add_camera("cam0", **video.describe())
+        i = 0
+        n_video = int(np.ceil(duration_s() * FPS)) + 1
+        for j in range(int((duration_s() + 0.3) * rate_hz)):
+            t = (j + 0.5) / rate_hz
+            while i < n_video and i / FPS <= t:
+                f = video.read()
+                rec.write_video_frame("cam0", f.image, t_grab_ns=ns(i / FPS), t_retrieve_ns=ns(i / FPS))
+                i += 1
+            frame = trk.poll_at(t)
+            rec.write_frame(dataclasses.replace(frame, t_tx_ns=ns(t), t_rx_ns=ns(t)), err_kind=trk.err_kind)
+        return rec.path

@@ -192,8 +192,12 @@ def test_the_errors_say_what_to_change(tmp_path):
         select_views(s, Never(), cams=("left",))
     with pytest.raises(InputError, match=r"4 usable views .*needs at least 5: hold the scope at more poses"):
         select_views(s, _Detect(), cams=("left",), tracked=True, min_views=5, needed_for="x")
-    holds = [(k * (HOLD_S + MOVE_S) + 0.1, k * (HOLD_S + MOVE_S) + 0.9) for k in range(len(STATIONS))]
-    hidden = _session(tmp_path / "hidden", lost=holds)  # the tool out of the tracker's view at every hold
+    holds = [
+        (k * (HOLD_S + MOVE_S) - 0.05, k * (HOLD_S + MOVE_S) + HOLD_S + 0.05) for k in range(len(STATIONS))
+    ]
+    hidden = _session(
+        tmp_path / "hidden", lost=[*holds, (holds[-1][1], 1e9)]
+    )  # the tool out of the tracker's view at every hold
     with pytest.raises(
         InputError, match=r"0 usable views .*no tracked pose \d+.*needs at least 3: hold the scope still"
     ):

@@ -354,7 +354,7 @@ def _check_enough(views: SessionViews, picker: ViewPicker, detect, min_views: in
     counts = views.rejected
     unstill = counts.get("moving", 0) + counts.get("no tracked pose", 0)
     close, missed = counts.get("too close to a view kept", 0), counts.get("not detected", 0)
-    if missed and not picker.n_detected and unstill <= missed:  # scanned, never found: the options?
+    if missed and not picker.n_detected:  # frames were scanned and none showed it: the options?
         raise DetectionError(
             f"the {what} was not found in any of the {missed} frames scanned of {where} "
             f"({picker.last_failure}); {getattr(detect, 'hint', 'check the options')}"

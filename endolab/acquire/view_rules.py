@@ -12,8 +12,8 @@ calibrate ... --views N`` stops when N are usable). The rules, for one frame:
    or ``min_change_mm`` (a scope held at one pose gives one view, not thirty);
 3. the detector finds what the procedure needs (a pattern, a dot in both images) -- run at most once
    per ``scan_interval_s`` of session time, so a long recording costs a bounded number of detections;
-4. (untracked: camera, stereo, single-image) it is distinct by image: the detected points moved by at
-   least ``min_change_px`` (RMS over the points both views share) from every view kept.
+4. (untracked: camera, stereo, single-image) it is distinct by image: some detected point moved by at
+   least ``min_change_px`` (the largest move over the points both views share) from every view kept.
 
 More than ``max_views`` kept views are thinned to ``max_views`` spread evenly over time
 (:meth:`ViewPicker.spread`).
@@ -50,8 +50,9 @@ class ViewCriteria:
     min_change_mm, min_change_deg : float
         Tracked: a view is distinct when its pose differs from each kept view by at least one of them.
     min_change_px : float
-        Untracked: a view is distinct when its detected points moved by at least this RMS (px) from
-        each kept view's.
+        Untracked: a view is distinct when one of its detected points moved by at least this (px) from
+        where each kept view has it (a board tilted by 30 deg about its centre moves its corners by 20 px
+        in a 640 x 480 image at 0.4 m; a still board's move by its corners' noise, 0.1 px).
     scan_interval_s : float
         Least session time between two detector runs (s).
     max_gap_s : float
@@ -66,7 +67,7 @@ class ViewCriteria:
     still_deg: float = 0.5
     min_change_mm: float = 10.0
     min_change_deg: float = 5.0
-    min_change_px: float = 20.0
+    min_change_px: float = 10.0
     scan_interval_s: float = 0.2
     max_gap_s: float = 0.1
     max_pair_s: float = 0.02
@@ -265,7 +266,7 @@ class ViewPicker:
             if len(common) < 4:
                 continue
             d = np.asarray(k.obs.image_points, float)[a] - uv[b]
-            if np.sqrt(np.mean(np.sum(d**2, axis=1))) < self.criteria.min_change_px:
+            if np.sqrt(np.max(np.sum(d**2, axis=1))) < self.criteria.min_change_px:
                 return False
         return True
 

@@ -15,6 +15,9 @@ __all__ = [
     "tracker_source",
     "capture_source",
     "start_camera",
+    "record_from_args",
+    "stop_on_signals",
+    "progress_line",
     "positive_float",
     "positive_int",
 ]
@@ -67,7 +70,8 @@ def _devices(args) -> int:
     return 0
 
 
-def _progress_line(p: dict) -> None:
+def progress_line(p: dict) -> None:
+    """The recording's progress on one stderr line (``record_session``'s ``progress``)."""
     states = " ".join(f"{k}={v}" for k, v in p["states"].items())
     st = p.get("stats", {})
     extra = (
@@ -202,17 +206,43 @@ def start_camera(video, args) -> None:
         raise DeviceError(f"{which}: {exc}") from None
 
 
+def record_from_args(args, root, tracker, video, *, note=lambda summary: "", **options):
+    """Open the camera first (a wrong ``--video`` fails at once), record for ``--duration`` (progress on
+    stderr unless ``--quiet``), and print the session's line; returns the ``RecordingSummary``.
+
+    ``options`` go to :func:`endolab.acquire.record_session`; ``note(summary)`` ends the line.
+    """
+    from ..acquire import record_session
+
+    if video is not None:
+        start_camera(video, args)
+    progress = None if args.quiet else progress_line
+    summary = record_session(root, tracker, video, duration_s=args.duration, progress=progress, **options)
+    if progress is not None:
+        sys.stderr.write("\n")
+    sys.stdout.write(
+        f"session {summary.path}: {summary.n_polls} polls, {summary.n_video_frames} video frames, "
+        f"{summary.duration_s:.1f} s, stopped by {summary.stopped_by}{note(summary)}\n"
+    )
+    return summary
+
+
 def _interrupt(*_):
     raise KeyboardInterrupt
 
 
-def _record(args) -> int:
+def stop_on_signals() -> None:
+    """Ctrl-C (even when started with SIGINT ignored) and SIGTERM end a recording cleanly."""
     import signal
 
-    from ..acquire import SimulatedVideoSource, record_session
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, _interrupt)
 
-    signal.signal(signal.SIGINT, signal.default_int_handler)  # even when started with SIGINT ignored
-    signal.signal(signal.SIGTERM, _interrupt)  # SIGTERM stops as cleanly as Ctrl-C
+
+def _record(args) -> int:
+    from ..acquire import SimulatedVideoSource
+
+    stop_on_signals()
 
     tracker = tracker_source(args, args.tool)
     if tracker is None:
@@ -220,23 +250,8 @@ def _record(args) -> int:
     video = capture_source(args, args.stereo)
     if video is None and args.simulate_video:
         video = SimulatedVideoSource(fps=args.fps or 30.0)
-    if video is not None:
-        start_camera(video, args)
-    summary = record_session(
-        args.out,
-        tracker,
-        video,
-        duration_s=args.duration,
-        n_polls=args.polls,
-        progress=None if args.quiet else _progress_line,
-        stop=None if (args.duration or args.polls) else __import__("threading").Event(),
-        wire=args.wire,
-    )
-    sys.stderr.write("\n")
-    sys.stdout.write(
-        f"session {summary.path}: {summary.n_polls} polls, {summary.n_video_frames} video frames, "
-        f"{summary.duration_s:.1f} s, stopped by {summary.stopped_by}\n"
-    )
+    stop = None if (args.duration or args.polls) else __import__("threading").Event()
+    summary = record_from_args(args, args.out, tracker, video, n_polls=args.polls, stop=stop, wire=args.wire)
     if args.wire:
         sys.stdout.write(f"wire transcript {summary.path / 'tracker' / 'ndi0.wire.jsonl'}\n")
     if video is not None and summary.n_video_frames:

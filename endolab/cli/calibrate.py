@@ -20,6 +20,7 @@ import re
 import sys
 
 from ..errors import InputError
+from .calibrate_live import add_view_options, require_files, run_from_views, uses_views
 
 __all__ = ["add_calibrate_commands"]
 
@@ -152,6 +153,9 @@ def _write(args, run) -> None:
 def _camera(args) -> int:
     from ..acquire.calibrate import calibrate_camera_folder
 
+    if uses_views(args):
+        return run_from_views(args, "camera")
+    require_files(args, "--images")
     pattern = _pattern(args)
     _check_outputs(args)
     run = calibrate_camera_folder(
@@ -171,6 +175,10 @@ def _pivot(args) -> int:
 
     from ..acquire.calibrate import calibrate_pivot_poses, load_tool_poses
 
+    if uses_views(args) and args.session is None:  # live: record a session, then calibrate from it
+        return run_from_views(args, "pivot")
+    if args.poses is None:
+        require_files(args, "--poses")
     _check_outputs(args)
     poses = load_tool_poses(session=args.session, poses=args.poses, tool=args.tool, dev=args.dev)
     run = calibrate_pivot_poses(
@@ -189,6 +197,11 @@ def _hand_eye(args) -> int:
     from ..acquire.calibrate_images import calibrate_hand_eye_images
     from ..io.calibration_files import read_calibration
 
+    if uses_views(args):
+        return run_from_views(args, "hand-eye")
+    require_files(args, "--scope-poses")
+    if args.camera_poses is None and args.images is None:
+        require_files(args, "--camera-poses")  # (or --images)
     sigmas = {
         "tracker_sigma": (args.sigma_trans_mm, args.sigma_rot_rad),
         "camera_sigma": (args.camera_sigma_trans_mm, args.camera_sigma_rot_rad),
@@ -219,6 +232,9 @@ def _hand_eye(args) -> int:
 def _stereo(args) -> int:
     from ..acquire.calibrate_stereo import calibrate_stereo_images
 
+    if uses_views(args):
+        return run_from_views(args, "stereo")
+    require_files(args, "--left")
     pattern = _pattern(args)
     _check_outputs(args)
     run = calibrate_stereo_images(
@@ -238,6 +254,9 @@ def _invariant_point(args) -> int:
     from ..acquire.calibrate_points import calibrate_invariant_point
     from ..io.calibration_inputs import files_sha256, read_points
 
+    if uses_views(args):
+        return run_from_views(args, "invariant-point")
+    require_files(args, "--scope-poses", "--points")
     _check_outputs(args)
     scope = load_tool_poses(poses=args.scope_poses, tool=args.tool)
     points = read_points(args.points)
@@ -256,6 +275,9 @@ def _invariant_point(args) -> int:
 def _single_image(args) -> int:
     from ..acquire.calibrate_sic import calibrate_single_image_file
 
+    if uses_views(args):
+        return run_from_views(args, "single-image")
+    require_files(args, "--image")
     pattern = _pattern(args)
     _check_outputs(args)
     run = calibrate_single_image_file(args.image, pattern, models=args.model)
@@ -275,7 +297,7 @@ def _add_single_image(sub) -> None:
         epilog=_SIC_EXAMPLES,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    si.add_argument("--image", required=True, metavar="FILE", help="the image of the pattern")
+    si.add_argument("--image", metavar="FILE", help="the image of the pattern")
     _pattern_options(si, required=True)
     si.add_argument(
         "--model",
@@ -285,6 +307,7 @@ def _add_single_image(sub) -> None:
         help="radial models to fit (all); div1 is always fitted, the best by BIC is kept",
     )
     _outputs(si)
+    add_view_options(si, "single-image")
     si.set_defaults(func=_single_image)
 
 
@@ -299,14 +322,15 @@ def _add_invariant_point(sub) -> None:
         epilog=_INVARIANT_EXAMPLES,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    ip.add_argument("--scope-poses", required=True, metavar="PATH", help="T_tracker_scope per frame")
+    ip.add_argument("--scope-poses", metavar="PATH", help="T_tracker_scope per frame")
     ip.add_argument("--tool", metavar="NAME", help="the scope's tool name in --scope-poses, if several")
-    ip.add_argument("--points", required=True, metavar="FILE", help="the dot in the camera per frame (mm)")
+    ip.add_argument("--points", metavar="FILE", help="the dot in the camera per frame (mm)")
     ip.add_argument("--loss", choices=LOSSES, default="linear", help="robust loss; not linear: drop outliers")
     ip.add_argument("--sigma-point-mm", type=float, help="point noise for the bound (default: residuals)")
     ip.add_argument("--sigma-trans-mm", type=float, default=0.0, help="tracker noise for the bound (0)")
     ip.add_argument("--sigma-rot-rad", type=float, default=0.0, help="tracker noise for the bound (0)")
     _outputs(ip)
+    add_view_options(ip, "invariant-point")
     ip.set_defaults(func=_invariant_point)
 
 
@@ -330,7 +354,7 @@ def _add_stereo(sub) -> None:
         epilog=_STEREO_EXAMPLES,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    st.add_argument("--left", required=True, metavar="DIR", help="left camera's images (or combined frames)")
+    st.add_argument("--left", metavar="DIR", help="left camera's images (or combined frames)")
     st.add_argument("--right", metavar="DIR", help="right camera's images, paired by sorted name")
     st.add_argument("--split", choices=SPLITS, help="--left holds combined frames split this way")
     _pattern_options(st, required=True)
@@ -338,6 +362,7 @@ def _add_stereo(sub) -> None:
         "--n-dist", type=int, choices=(0, 4, 5, 8), default=5, help="distortion coefficients per camera (5)"
     )
     _outputs(st)
+    add_view_options(st, "stereo")
     st.set_defaults(func=_stereo)
 
 
@@ -352,9 +377,9 @@ def _add_hand_eye(sub) -> None:
         epilog=_HANDEYE_EXAMPLES,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    he.add_argument("--scope-poses", required=True, metavar="PATH", help="T_tracker_scope per view")
+    he.add_argument("--scope-poses", metavar="PATH", help="T_tracker_scope per view")
     he.add_argument("--tool", metavar="NAME", help="the scope's tool name in --scope-poses, if several")
-    views = he.add_mutually_exclusive_group(required=True)
+    views = he.add_mutually_exclusive_group()
     views.add_argument("--camera-poses", metavar="PATH", help="T_cam_grid per view, same order")
     views.add_argument("--images", metavar="DIR", help="or: the scope's image per view (sorted by name)")
     he.add_argument("--camera", metavar="FILE", help="--images: the camera's calibration file")
@@ -370,6 +395,7 @@ def _add_hand_eye(sub) -> None:
     he.add_argument("--camera-sigma-trans-mm", type=float, default=0.5, help="camera pose noise (0.5)")
     he.add_argument("--camera-sigma-rot-rad", type=float, default=0.005, help="camera pose noise (0.005)")
     _outputs(he)
+    add_view_options(he, "hand-eye")
     he.set_defaults(func=_hand_eye)
 
 
@@ -393,7 +419,7 @@ def _add_camera(sub) -> None:
         epilog=_CAMERA_EXAMPLES,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    cam.add_argument("--images", required=True, metavar="DIR", help="folder of the calibration images")
+    cam.add_argument("--images", metavar="DIR", help="folder of the calibration images")
     kind = cam.add_mutually_exclusive_group(required=True)
     kind.add_argument("--chessboard", metavar="COLSxROWS", help="chessboard of COLS x ROWS inner corners")
     kind.add_argument("--charuco", metavar="SXxSY", help="ChArUco board of SX x SY squares")
@@ -408,6 +434,7 @@ def _add_camera(sub) -> None:
     cam.add_argument("--fix-aspect-ratio", action="store_true", help="fx = fy")
     cam.add_argument("--fix-principal-point", action="store_true", help="principal point at the image centre")
     _outputs(cam)
+    add_view_options(cam, "camera")
     cam.set_defaults(func=_camera)
 
 
@@ -421,7 +448,7 @@ def _add_pivot(sub) -> None:
         epilog=_PIVOT_EXAMPLES,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    src = piv.add_mutually_exclusive_group(required=True)
+    src = piv.add_mutually_exclusive_group()
     src.add_argument("--session", metavar="DIR", help="a session recorded by 'endolab record'")
     src.add_argument("--poses", metavar="FILE", help="NDI-style .csv, PLUS .seq.mha or a folder of 4x4 files")
     piv.add_argument("--tool", metavar="NAME", help="the tool (needed when several were tracked)")
@@ -435,6 +462,7 @@ def _add_pivot(sub) -> None:
         "--sigma-rot-rad", type=float, default=0.005, help="tracker noise for the bound (0.005 rad)"
     )
     _outputs(piv)
+    add_view_options(piv, "pivot")
     piv.set_defaults(func=_pivot)
 
 

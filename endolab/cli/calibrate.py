@@ -155,7 +155,7 @@ def _camera(args) -> int:
 
     if uses_views(args):
         return run_from_views(args, "camera")
-    require_files(args, "--images")
+    require_files(args, "--images", live="--video SRC")
     pattern = _pattern(args)
     _check_outputs(args)
     run = calibrate_camera_folder(
@@ -177,8 +177,8 @@ def _pivot(args) -> int:
 
     if uses_views(args) and args.session is None:  # live: record a session, then calibrate from it
         return run_from_views(args, "pivot")
-    if args.poses is None:
-        require_files(args, "--poses")
+    if args.poses is None and args.session is None:
+        require_files(args, "--poses", live="--url or --emulate")
     _check_outputs(args)
     poses = load_tool_poses(session=args.session, poses=args.poses, tool=args.tool, dev=args.dev)
     run = calibrate_pivot_poses(
@@ -234,7 +234,7 @@ def _stereo(args) -> int:
 
     if uses_views(args):
         return run_from_views(args, "stereo")
-    require_files(args, "--left")
+    require_files(args, "--left", live="--video SRC")
     pattern = _pattern(args)
     _check_outputs(args)
     run = calibrate_stereo_images(
@@ -277,7 +277,7 @@ def _single_image(args) -> int:
 
     if uses_views(args):
         return run_from_views(args, "single-image")
-    require_files(args, "--image")
+    require_files(args, "--image", live="--video SRC")
     pattern = _pattern(args)
     _check_outputs(args)
     run = calibrate_single_image_file(args.image, pattern, models=args.model)

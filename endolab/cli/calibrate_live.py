@@ -162,13 +162,12 @@ def uses_views(args) -> bool:
     return bool(getattr(args, "session", None) or _is_live(args))
 
 
-def require_files(args, *names: str) -> None:
+def require_files(args, *names: str, live: str = "--video SRC, with --url or --emulate") -> None:
     """The folder form: every option of ``names`` is given, else one line naming the three forms."""
     missing = [n for n in names if getattr(args, n.lstrip("-").replace("-", "_")) is None]
     if missing:
         raise InputError(
-            f"give {' and '.join(names)}, or a recorded session (--session DIR), or a live source "
-            "(--url/--emulate and --video SRC)"
+            f"give {' and '.join(names)}, or a recorded session (--session DIR), or a live source ({live})"
         )
 
 

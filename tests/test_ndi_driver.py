@@ -1206,7 +1206,7 @@ def test_a_passive_tool_tracker_without_rom_files_refuses_to_start(device):
 
     dev = scene(device)
     src = LiveTrackerSource("loop://", [], timeouts=FAST, opener=lambda url, **_: LoopbackPort(dev))
-    with pytest.raises(InputError, match="no tool to track.*--tool NAME=FILE.rom"):
+    with pytest.raises(InputError, match="^no tools enabled: pass --tool NAME=ROM for each tool"):
         src.start()
     assert src.tracker is None and dev.stats.commands["BX"] == 0  # closed, nothing polled
 

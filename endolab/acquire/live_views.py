@@ -4,8 +4,9 @@
 ``on_video`` taps of :func:`endolab.acquire.record_session`) and judges each frame with the rules the
 recorded session will be read with (:class:`~endolab.acquire.view_rules.ViewPicker`), on its own
 thread, so that neither the poll loop nor the camera waits for a detector. A frame is judged once the
-tracker has samples ``still_window_s + max_gap_s`` past it (its stillness window is complete); frames
-arriving while the detector is busy replace the one waiting (a view lasts much longer than a frame).
+tracker has samples ``still_window_s + max_gap_s`` past it (its stillness window is complete), oldest
+first; when the detector falls behind, the oldest frames waiting are dropped (a view lasts much longer
+than a frame, and the recorded session is judged again in full).
 When ``target`` frames were kept it sets ``stop``. The session is then read again from disk by
 :func:`~endolab.acquire.session_views.select_views`, which decides the views the calibration uses.
 """
@@ -23,6 +24,7 @@ from .view_rules import ViewCriteria, ViewPicker, pose_motion
 __all__ = ["LiveViewCounter"]
 
 _TRACK_S = 3.0  # seconds of tracker samples kept for the stillness test
+_WAITING = 16  # frames waiting to be judged, at most
 
 
 class LiveViewCounter:
@@ -54,7 +56,7 @@ class LiveViewCounter:
         self.target, self.stop, self.cams, self.split = int(target), stop, tuple(cams), split
         self.tracked, self.tool = tracked, tool
         self._samples = collections.deque()
-        self._pending = None
+        self._pending = collections.deque(maxlen=_WAITING)
         self._cond = threading.Condition()
         self._done = False
         self.error: BaseException | None = None
@@ -82,13 +84,13 @@ class LiveViewCounter:
             self._cond.notify()
 
     def on_video(self, views) -> None:
-        """The recording's camera tap: the frame waits to be judged (replacing one not judged yet)."""
+        """The recording's camera tap: the frame waits to be judged (the oldest waiting dropped if too many)."""
         by_cam = {f.cam: f for f in views}
         if not all(c in by_cam for c in self.cams):
             return
         frames = [by_cam[c] for c in self.cams]
         with self._cond:
-            self._pending = frames
+            self._pending.append(frames)
             self._cond.notify()
 
     def close(self) -> None:
@@ -99,12 +101,12 @@ class LiveViewCounter:
         self._thread.join(5.0)
 
     def _ready(self) -> bool:
-        if self._pending is None:
+        if not self._pending:
             return False
         if not self.tracked:
             return True
         c = self.picker.criteria
-        t = self._pending[0].t_grab_ns * 1e-9
+        t = self._pending[0][0].t_grab_ns * 1e-9
         return bool(self._samples) and self._samples[-1][0] >= t + c.still_window_s + c.max_gap_s
 
     def _run(self) -> None:
@@ -115,7 +117,7 @@ class LiveViewCounter:
                         self._cond.wait(0.1)
                     if self._done:
                         return
-                    frames, self._pending = self._pending, None
+                    frames = self._pending.popleft()
                     samples = list(self._samples)
                 self._judge(frames, samples)
                 if self.n_views >= self.target:

@@ -99,21 +99,20 @@ class LiveTrackerSource(TrackerSource):
         self.err_kind = "indicator" if info.family == "aurora" else "rms_mm"
 
     def _no_tools(self, info) -> str:
-        """Why a device that enabled no port handle has nothing to track, and what to give it."""
+        """Why a device that enabled no port handle has nothing to track, and what to give it (one line)."""
         where = f"{self.dev} at {self.url}"
         if self.tracker.monitor:
-            return f"{where}: the Master connection has enabled no tool: nothing to read"
+            return f"no tools enabled: the Master connection of {where} has enabled none: nothing to read"
         if info.family == "aurora":
             return (
-                f"{where}: no tool to track: no sensor is plugged into the system control unit; plug the "
+                f"no tools enabled: no sensor is plugged into the system control unit of {where}; plug the "
                 "tools in (wired tools need no .rom; --tool NAME names them in port order)"
             )
         given = [t.name for t in self.tools]
         return (
-            f"{where}: no tool to track: the device enabled no port handle"
-            + (f" for {given}" if given else "")
-            + "; optical tools (passive or wireless) need their tool definition files: give "
-            "--tool NAME=FILE.rom for each (ToolSpec(name, rom=...))"
+            "no tools enabled: pass --tool NAME=ROM for each tool to track (optical tools, passive or "
+            f"wireless, need their tool definition file; ToolSpec(name, rom=...)): {where} enabled no port "
+            "handle" + (f" for {given}" if given else "")
         )
 
     def poll(self) -> TrackerFrame:
@@ -202,6 +201,12 @@ class EmulatedTrackerSource(LiveTrackerSource):
         except BaseException:
             self.emulator.close()
             raise
+
+    def _no_tools(self, info) -> str:
+        return (
+            f"no tools enabled: the {self.device} emulator's scenario has no tool to track: give it one in "
+            "its 'tools' (or leave 'tools' and 'n_tools' out for the default two)"
+        )
 
     def poll(self) -> TrackerFrame:
         try:

@@ -337,7 +337,7 @@ def _record(args, procedure: str, inputs: dict) -> tuple[Path, str | None]:
         raise InputError(
             f"calibrate {procedure} needs both cameras: --video-right SRC, or --split LAYOUT for one device"
         )
-    cam = args.cam or (None if spec.stereo or video is None else video.cams[0])
+    cam = getattr(args, "cam", None) or (None if spec.stereo or video is None else video.cams[0])
     folder = _session_folder(args)
     stop = threading.Event()
     counter = None

@@ -1,0 +1,211 @@
+"""``endolab calibrate PROCEDURE`` live: record a session from a tracker and a camera, then calibrate from it.
+
+The tracker is the NDI emulator (a separate process, read by the real driver), the camera a video file
+rendered by the simulator for the scene the emulator plays (``tests/helpers/scope_scene.py``), read as a
+camera (``--video-paced``: at its frame rate). The emulator's clock starts at TSTART (scenario ``clock``
+``{"mode": "real", "start": "tstart"}``) so that its scene and the video start together, give or take
+the camera's first grab; the video is blank for 0.2 s at both ends of each hold, more than that offset.
+The full runs take the scene's real time (11 s) and are marked slow; the refusals are fast.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+
+import numpy as np
+import pytest
+
+from endolab import se3
+from endolab.cli import main
+from endolab.cli.failures import EXIT
+from endolab.io.calibration_files import CalibrationRecord, read_calibration, write_calibration
+from tests.helpers import scope_scene as sc
+from tests.helpers.cli import one_error_line
+
+CHESS = ["--chessboard", "9x6", "--square-mm", "25"]
+
+
+@pytest.fixture(scope="module")
+def rig(tmp_path_factory):
+    """The rendered video, the emulator's scenario file (real clock from TSTART), the true camera."""
+    d = tmp_path_factory.mktemp("live")
+    video = sc.write_video(d / "scope.mkv")
+    scenario = d / "scene.json"
+    scenario.write_text(json.dumps(sc.scenario(clock={"mode": "real", "start": "tstart"})))
+    camera = d / "camera.json"
+    write_calibration(CalibrationRecord(K=sc.K_TRUE, dist=sc.DIST_TRUE, image_size=sc.SIZE), camera)
+    return video, scenario, camera
+
+
+@pytest.mark.slow  # the scene in real time: 11 s
+def test_hand_eye_live_through_the_emulator_and_a_camera_recovers_the_truth(rig, tmp_path, capsys):
+    video, scenario, camera = rig
+    out = tmp_path / "out" / "he.json"
+    out.parent.mkdir()
+    argv = [
+        "calibrate",
+        "hand-eye",
+        "--emulate",
+        "spectra",
+        "--scenario",
+        str(scenario),
+        "--video",
+        str(video),
+    ]
+    argv += ["--video-paced", "--camera", str(camera), *CHESS, "--views", "8", "--duration", "30"]
+    assert main([*argv, "--out", str(out), "--quiet"]) == 0, capsys.readouterr().err
+    text = capsys.readouterr().out
+    kept = [p for p in out.parent.iterdir() if p.name.startswith("he-session-")]
+    assert len(kept) == 1 and f"session {kept[0]}" in text and "8 usable views counted (kept)" in text
+    assert (
+        "stopped by stop" in text and "views picked: 8 of" in text and "timing: cam0 - nearest ndi0" in text
+    )
+    rec = read_calibration(out)
+    X, W = rec.transforms["T_scope_cam"], rec.transforms["T_tracker_grid"]
+    X_true, W_true, _ = sc.truth()
+    b = rec.provenance["bound"]  # the Spectra's specified accuracy: the CLI's default tracker noise
+    assert se3.rot_err_deg(X, X_true) < b["rmse_T_scope_cam_rot_deg"]
+    assert se3.trans_err_mm(X, X_true) < b["rmse_T_scope_cam_trans_mm"]
+    assert se3.trans_err_mm(W, W_true) < 2 * b["rmse_T_scope_cam_trans_mm"]
+    assert rec.provenance["session"] == str(kept[0])
+    # the kept session calibrates again, the same way, with --session
+    again = tmp_path / "again.json"
+    base = ["calibrate", "hand-eye", "--camera", str(camera), *CHESS, "--quiet"]
+    assert main([*base, "--session", str(kept[0]), "--out", str(again)]) == 0
+    np.testing.assert_allclose(read_calibration(again).transforms["T_scope_cam"], X)
+
+
+@pytest.mark.slow  # a camera alone, in real time
+def test_camera_live_from_a_video_alone_keeps_the_session_where_asked(rig, tmp_path, capsys):
+    video, _, _ = rig
+    out, keep = tmp_path / "camera.json", tmp_path / "sessions" / "cam-1"
+    argv = ["calibrate", "camera", "--video", str(video), "--video-paced", *CHESS, "--views", "6"]
+    assert main([*argv, "--keep-session", str(keep), "--out", str(out), "--quiet"]) == 0
+    text = capsys.readouterr().out
+    assert f"session {keep}: 0 polls" in text and "6 usable views counted (kept)" in text
+    rec = read_calibration(out)
+    assert abs(rec.K[0, 0] - sc.K_TRUE[0, 0]) < 4 * rec.provenance["bound"]["sd_fx"] + 0.05
+
+
+@pytest.mark.slow  # the emulator for 2 s in real time
+def test_pivot_live_through_the_emulator(tmp_path, capsys):
+    tip, pivot = np.array([5.0, -3.0, 150.0]), np.array([20.0, 10.0, -300.0])
+    t = np.linspace(0.0, 4.0, 81)
+    poses = []
+    for s in t:  # turning about the tip: T p_tip = pivot
+        R = se3.exp_so3([0.5 * np.sin(2.0 * s), 0.5 * np.cos(1.3 * s), 0.3 * np.sin(s)])
+        q, p = se3.to_quat_wxyz(se3.from_R_t(R, pivot - R @ tip))
+        poses.append({"t_mm": [float(v) for v in p], "q": [float(v) for v in q]})
+    tool = {
+        "name": "pointer",
+        "port": 1,
+        "trajectory": {"type": "keyframes", "t_s": t.tolist(), "poses": poses},
+    }
+    scenario = tmp_path / "pivot.json"
+    scenario.write_text(
+        json.dumps({"device": "aurora", "tools": [tool], "clock": {"mode": "real", "start": "tstart"}})
+    )
+    out = tmp_path / "tip.json"
+    argv = ["calibrate", "pivot", "--emulate", "aurora", "--scenario", str(scenario), "--duration", "2"]
+    assert main([*argv, "--out", str(out), "--quiet"]) == 0, capsys.readouterr().err
+    assert "stopped by limit (kept)" in capsys.readouterr().out
+    T_tool_tip = read_calibration(out).transforms["T_tool_tip"]
+    assert np.linalg.norm(T_tool_tip[:3, 3] - tip) < 2.0  # Aurora noise; keyframes 50 ms apart
+
+
+def test_a_tracker_with_no_tool_enabled_says_to_pass_tool(rig, tmp_path, capsys):
+    from endolab.io.emulator_process import EmulatorProcess
+
+    video, _, camera = rig
+    out = tmp_path / "he.json"
+    argv = [
+        "calibrate",
+        "hand-eye",
+        "--video",
+        str(video),
+        "--camera",
+        str(camera),
+        *CHESS,
+        "--duration",
+        "5",
+    ]
+    with EmulatorProcess("spectra", "pty") as emu:  # a Polaris with passive tools: nothing without .rom
+        assert main([*argv, "--url", emu.url, "--out", str(out)]) == EXIT["input"]
+    line = one_error_line(capsys, "no tools enabled: pass --tool NAME=ROM")
+    assert line.startswith("endolab calibrate hand-eye: error: no tools enabled: pass --tool NAME=ROM")
+    empty = tmp_path / "empty.json"
+    empty.write_text(json.dumps({"n_tools": 0}))
+    assert main([*argv, "--emulate", "spectra", "--scenario", str(empty), "--out", str(out)]) == EXIT["input"]
+    one_error_line(capsys, "error: no tools enabled: the spectra emulator's scenario has no tool")
+    assert not out.exists() and [p.name for p in tmp_path.iterdir()] == ["empty.json"]  # no session left
+
+
+def test_live_refusals_come_before_anything_is_recorded(rig, tmp_path, capsys):
+    video, scenario, camera = rig
+    out = tmp_path / "he.json"
+    live = ["--emulate", "spectra", "--scenario", str(scenario), "--video", str(video), "--duration", "5"]
+    base = ["calibrate", "hand-eye", *live, "--out", str(out)]
+    missing = str(tmp_path / "none.mkv")
+    assert main(["calibrate", "camera", "--video", missing, *CHESS, "--out", str(out)]) == EXIT["device"]
+    one_error_line(capsys, f"--video: cannot open camera {missing}: no such file")
+    assert main([*base, *CHESS]) == EXIT["input"]
+    one_error_line(capsys, "needs the camera's calibration: --camera FILE")
+    assert main([*base, "--camera", str(camera)]) == EXIT["input"]
+    one_error_line(capsys, "give the pattern: --chessboard COLSxROWS or --charuco SXxSY")
+    (tmp_path / "taken").mkdir()
+    assert (
+        main([*base, "--camera", str(camera), *CHESS, "--keep-session", str(tmp_path / "taken")])
+        == EXIT["input"]
+    )
+    one_error_line(capsys, "--keep-session", "exists: give a new folder")
+    assert (
+        main(
+            [
+                "calibrate",
+                "hand-eye",
+                "--video",
+                str(video),
+                "--camera",
+                str(camera),
+                *CHESS,
+                "--out",
+                str(out),
+            ]
+        )
+        == 3
+    )
+    one_error_line(capsys, "live needs the tracker: --url URL", "or --emulate DEVICE")
+    assert main(["calibrate", "stereo", "--video", str(video), *CHESS, "--out", str(out)]) == EXIT["input"]
+    one_error_line(capsys, "needs both cameras: --video-right SRC, or --split LAYOUT")
+    with pytest.raises(SystemExit, match="2"):  # pivot records no views: argparse refuses --views
+        main(["calibrate", "pivot", "--emulate", "aurora", "--views", "3", "--out", str(out)])
+    capsys.readouterr()
+    assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["taken"]
+
+
+def test_the_live_counter_stops_the_recording_at_the_views_asked(tmp_path):
+    from endolab.acquire.live_views import LiveViewCounter
+    from endolab.acquire.video import VideoFrame
+    from endolab.acquire.view_rules import ViewCriteria
+    from tests.test_session_views import STATIONS, _Detect, _frame, _level, _pose
+
+    stop = threading.Event()
+    counter = LiveViewCounter(_Detect(), ViewCriteria(), target=3, stop=stop, cams=("cam0",), tracked=True)
+    try:
+        base = 10**12
+        for j in range(int(len(STATIONS) * 1.5 * 60)):
+            t = j / 60
+            counter.on_poll(_frame(j, base + int(t * 1e9), _pose(t)))
+            if j % 6 == 0:  # 10 Hz video
+                image = np.full((24, 32, 3), _level(t), np.uint8)
+                counter.on_video(
+                    (VideoFrame("cam0", j // 6, image, base + int(t * 1e9), base + int(t * 1e9)),)
+                )
+            if stop.wait(0.002 if j % 6 == 0 else 0):
+                break
+    finally:
+        counter.close()
+    assert stop.is_set() and counter.n_views == 3 and counter.error is None
+    assert [round(k.obs.level) for k in counter.picker.kept] == [100, 110, 120]
+    assert t < 3 * 1.5 + 0.5  # stopped at the third station, not at the end

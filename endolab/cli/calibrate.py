@@ -8,7 +8,9 @@ fixed dot triangulated in the camera) and ``single-image`` (paper 000's single-i
 one image of a tilted pattern). The computation is :mod:`endolab.acquire.calibrate` and its
 ``calibrate_*`` siblings; the file is written through :mod:`endolab.io.calibration_files` (the format
 from ``--out``'s suffix or ``--format``), atomically, and only after the calibration succeeded; the
-outputs are checked before any work, so a bad ``--out`` fails at once. The report
+outputs are checked before any work, so a bad ``--out`` fails at once. Each procedure also runs from
+a recorded session (``--session DIR``) or live (``endolab record``'s tracker and camera options: a
+session is recorded, kept, then calibrated from): :mod:`.calibrate_live`. The report
 (``--report x.html``: the page and ``x.png``; or ``--report x.png``) shows residuals per view, the
 coverage of the pose space, the Cramér-Rao bound of the achieved design and the flagged outliers.
 """

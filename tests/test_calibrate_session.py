@@ -5,7 +5,7 @@ simulated truth.
   and the scope camera's video (rendered by the simulator for the same scene, FFV1, read by
   ``CaptureVideoSource``), written by the session ``Recorder`` (``tests/helpers/scope_scene.py``; the
   records are dated on the emulator's virtual clock, so the 11 s scene records in about two seconds);
-* stereo: a side-by-side video of both cameras recorded by ``record_session`` with no tracker;
+* stereo: a tower's combined side-by-side frames of both cameras, split when read (``--split``);
 * single-image: the hand-eye session's best frame;
 * invariant-point: paper 002's dot rendered in both images at each of the scope's stations, the tracker
   records written by the Recorder (the dot's detector and the triangulation are the real ones).
@@ -157,30 +157,37 @@ def test_session_errors_are_one_line_and_leave_no_file(scope_session, tmp_path, 
 T_RIGHT_LEFT = se3.from_R_t(se3.exp_so3(np.radians([0.5, -1.0, 0.2])), [-60.0, 0.5, 1.0])
 
 
-def test_stereo_from_a_split_camera_session_recovers_the_baseline(tmp_path, capsys):
-    from endolab.acquire import CaptureVideoSource, SplitVideoSource, record_session
-    from endolab.io.video import VideoFileWriter
+def test_stereo_from_a_combined_camera_session_recovers_the_baseline(tmp_path, capsys):
+    from endolab.io.session import Recorder
     from endolab.sim.render import render_pattern
 
     cam, b = sc.camera(), sc.board()
-    with VideoFileWriter(tmp_path / "tower.mkv", 10.0, (2 * sc.SIZE[0], sc.SIZE[1])) as w:
+    with Recorder(tmp_path, session_id="tower") as rec:  # a tower's grabber: both views in one frame
+        rec.add_camera("tower", kind="video", source="test")
+        i = 0
         for a in [(0, 0, 0), (30, 0, 0), (-30, 0, 0), (0, 30, 0), (0, -30, 0), (20, 20, 40)]:
             C = sc.T_cam_grid(a)
             pair = np.hstack([render_pattern(b, cam, C), render_pattern(b, cam, T_RIGHT_LEFT @ C)])
-            for _ in range(4):  # a view lasts 0.4 s: one frame is used, the others are refused
-                w.write(pair)
-    video = SplitVideoSource(CaptureVideoSource(str(tmp_path / "tower.mkv"), paced=True), "side-by-side")
-    summary = record_session(tmp_path / "sessions", None, video, duration_s=30.0)
-    assert summary.stopped_by == "end_of_source" and summary.n_polls == 0
+            for _ in range(4):  # a view lasts 0.4 s at 10 Hz: one frame is used, the others refused
+                rec.write_video_frame("tower", np.repeat(pair[..., None], 3, 2), t_grab_ns=10**12 + i * 10**8)
+                i += 1
     out = tmp_path / "stereo.json"
-    assert (
-        main(["calibrate", "stereo", "--session", str(summary.path), *CHESS, "--out", str(out), "--quiet"])
-        == 0
-    )
+    argv = [
+        "calibrate",
+        "stereo",
+        "--session",
+        str(tmp_path / "tower"),
+        "--cam",
+        "tower",
+        "--split",
+        "side-by-side",
+    ]
+    assert main([*argv, *CHESS, "--out", str(out), "--quiet"]) == 0, capsys.readouterr().err
     assert "views picked: 6 of 24 frames" in capsys.readouterr().out
     rec = read_calibration(out)
     T = rec.transforms["T_right_left"]
     assert se3.trans_err_mm(T, T_RIGHT_LEFT) < 0.5 and se3.rot_err_deg(T, T_RIGHT_LEFT) < 0.1
+    assert rec.provenance["session_split"] == "side-by-side"
 
 
 # ---- invariant point: paper 002's dot in a stereo scope -------------------------------------------------
@@ -259,5 +266,5 @@ def test_invariant_point_from_a_stereo_session_recovers_the_hand_eye(tmp_path, c
         )
         == EXIT["input"]
     )
-    one_error_line(capsys, "--stereo must be a stereo calibration")
+    one_error_line(capsys, "is not a stereo calibration (it has no T_right_left)")
     json.loads(out.read_text())

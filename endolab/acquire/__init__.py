@@ -8,7 +8,11 @@ recorded_frames(session, dev) -> {seq: frame}
 VideoSource, VideoFrame, CaptureVideoSource(index|file|url), SimulatedVideoSource(render, fps),
 ReplayVideoSource(session, cam)
 SplitVideoSource(inner, "side-by-side"|"top-bottom"), StereoVideoSource(left, right): stereo video
-record_session(root, tracker, video=None, duration_s=..., progress=...) -> Path
+record_session(root, tracker, video=None, duration_s=..., progress=...) -> RecordingSummary
+  (tracker=None: a camera alone; on_poll / on_video: taps on what is written)
+session_views.select_views(session, detect, cams=...) -> SessionViews: a session's usable calibration
+  views (view_rules: detected, still, distinct, spread); calibrate_session: the calibrations from them;
+  live_views.LiveViewCounter: the same rules on a live recording
 measure_alignment(session) -> AlignmentReport (per-stream rate/jitter, nearest-frame offsets)
 align_poses_to_frames(t_pose_s, T_pose, t_frame_s, max_gap_s=...) -> AlignedPoses
 export_session_seq_mha(session, path, cam=None)

@@ -204,6 +204,9 @@ def _prepare(args, procedure: str) -> dict:
         if args.stereo is None:
             raise InputError("invariant-point from video needs the stereo calibration: --stereo FILE")
         out["stereo"] = read_calibration(args.stereo)
+        if "T_right_left" not in out["stereo"].transforms:
+            raise InputError(f"--stereo {args.stereo} is not a stereo calibration (it has no T_right_left)")
+        out["stereo"].camera_right()  # refused here, before any recording, if it holds no right camera
     _check_outputs(args)
     return out
 
@@ -214,7 +217,7 @@ def _detector(procedure: str, inputs: dict):
 
     if procedure == "invariant-point":
         st = inputs["stereo"]
-        return StereoDotDetector(st.camera(), st.camera_right(), st.transforms.get("T_right_left"))
+        return StereoDotDetector(st.camera(), st.camera_right(), st.transforms["T_right_left"])
     if procedure == "stereo":
         return StereoPatternDetector(inputs["pattern"])
     return PatternDetector(inputs["pattern"], absolute=procedure == "hand-eye")

@@ -84,7 +84,7 @@ class LiveViewCounter:
             self._cond.notify()
 
     def on_video(self, views) -> None:
-        """The recording's camera tap: the frame waits to be judged (the oldest waiting dropped if too many)."""
+        """The recording's camera tap: the frame waits to be judged (the oldest dropped if too many wait)."""
         by_cam = {f.cam: f for f in views}
         if not all(c in by_cam for c in self.cams):
             return

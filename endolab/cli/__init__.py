@@ -3,7 +3,8 @@
 The face of the package (with :mod:`endolab.reproduce`): it parses arguments and calls the layers
 below. One module per group of commands: :mod:`.acquisition` (``devices``, ``record``, ``replay``, ``verify``,
 ``emulate``), :mod:`.datasets` (``record-dataset``), :mod:`.convert` (``convert``),
-:mod:`.calibrate` and :mod:`.calibrate_live` (``calibrate camera|pivot|hand-eye|stereo|...``), :mod:`.study` (``study run|status|report|list``).
+:mod:`.calibrate` and :mod:`.calibrate_live` (``calibrate camera|pivot|hand-eye|stereo|...``),
+:mod:`.study` (``study run|status|report|list``).
 A failure is one line on stderr with an exit status per kind of failure (:mod:`.failures`);
 ``endolab --debug COMMAND`` shows the traceback instead.
 """

@@ -67,11 +67,11 @@ def test_hand_eye_from_a_session_recovers_the_simulated_truth(scope_session, tmp
 
 
 def test_each_session_view_is_paired_with_its_own_stations_pose(scope_session):
-    from endolab.acquire.calibrate_session import ViewSelection, _pick
+    from endolab.acquire.session_views import select_views
     from endolab.acquire.view_rules import PatternDetector
 
     session, _ = scope_session
-    views = _pick(session, PatternDetector(sc.board(), absolute=True), ViewSelection(), tracked=True)
+    views = select_views(session, PatternDetector(sc.board(), absolute=True), cams=("cam0",), tracked=True)
     _, _, A_true = sc.truth()
     for T in views.T_tracker_tool:  # the driver's pose at the frame's time, at one station each
         err = [float(se3.trans_err_mm(T, a)) for a in A_true]

@@ -22,6 +22,7 @@ from endolab.io.calibration_files import (
     CalibrationRecord,
     detect_format,
     from_results,
+    not_kept,
     read_calibration,
     write_calibration,
 )
@@ -347,6 +348,7 @@ def test_convert_errors_are_one_line_with_their_status(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--transform NAME" in err
     assert main(["convert", str(src), str(tmp_path / "T_scope_cam.tfm"), "--transform", "T_scope_cam"]) == 0
+    assert "the camera is left out" in capsys.readouterr().err  # a note, not an error
     (tmp_path / "bad.json").write_text('{"format": "endolab-calibration", "vers')
     assert main(["convert", str(tmp_path / "bad.json"), str(tmp_path / "y.yml")]) == 5
     err = capsys.readouterr().err
@@ -436,25 +438,45 @@ def test_a_camera_model_with_the_wrong_coefficients_is_refused(tmp_path):
         read_calibration(path)
 
 
+_FORMATS = [
+    ("cam.yml", None, "OpenCV FileStorage"),
+    ("cam.xml", "opencv", "OpenCV FileStorage"),
+    ("sks", None, "SciKit-Surgery"),
+]
+
+
 @pytest.mark.parametrize(
-    "name, fmt, what",
+    "name, fmt, what, model",
     [
-        ("cam.yml", None, "OpenCV FileStorage"),
-        ("cam.xml", "opencv", "OpenCV FileStorage"),
-        ("sks", None, "SciKit-Surgery"),
-        ("T_scope_cam.tfm", None, "ITK"),
-        ("plus.xml", "plus", "PLUS"),
+        (*f, m)
+        for f in _FORMATS
+        for m in sorted(_MODEL_DIST)
+        if not (m == "kannala_brandt" and f[2] == "OpenCV FileStorage")  # cv2.fisheye's (test_opencv_fisheye)
     ],
 )
-@pytest.mark.parametrize("model", sorted(_MODEL_DIST))
-def test_other_formats_refuse_a_camera_that_is_not_radtan(tmp_path, name, fmt, what, model):
+def test_other_formats_refuse_a_camera_model_they_cannot_hold(tmp_path, name, fmt, what, model):
     rec = _record(camera_model=model, dist=_MODEL_DIST[model], transforms={"T_scope_cam": T_KNOWN})
     path = tmp_path / name
     with pytest.raises(InputError) as err:
         write_calibration(rec, path, fmt)
     msg = str(err.value)
     assert "\n" not in msg and f"({model})" in msg and what in msg and "write .json" in msg
+    assert (".yml (OpenCV" in msg) == (model == "kannala_brandt")  # the fisheye camera's other way out
     assert not path.exists() and list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    "name, fmt", [("T_scope_cam.tfm", None), ("plus.xml", "plus"), ("T_scope_cam.txt", "sksurgery")]
+)
+@pytest.mark.parametrize("model", ["radtan", *sorted(_MODEL_DIST)])
+def test_transform_only_formats_write_the_transform_and_leave_the_camera_out(tmp_path, name, fmt, model):
+    dist = _MODEL_DIST.get(model, DIST)
+    rec = _record(camera_model=model, dist=dist, transforms={"T_scope_cam": T_KNOWN})
+    path = tmp_path / name
+    write_calibration(rec, path, fmt)
+    np.testing.assert_allclose(read_calibration(path, fmt).transforms["T_scope_cam"], T_KNOWN, atol=1e-9)
+    notes = not_kept(rec, path, fmt)
+    assert len(notes) == 1 and "the camera is left out" in notes[0]
 
 
 def test_convert_refuses_a_division_camera_to_opencv(tmp_path, capsys):

@@ -6,7 +6,11 @@ TrackerSource, LiveTrackerSource(url, tools), EmulatedTrackerSource(device, scen
 ReplayTrackerSource(session, mode="asfast"|"realtime", speed=1.0),
 recorded_frames(session, dev) -> {seq: frame}
 VideoSource, VideoFrame, CaptureVideoSource(index|file|url), SimulatedVideoSource(render, fps),
-ReplayVideoSource(session, cam)
+ReplayVideoSource(session, cam); VideoSource.read_latest() for a capture on demand
+StillDetector(tools, window_s=..., max_mm=...), poll_until_still(tracker, detector): hands-free capture
+PlusFileTrackerSource(path, names={"ProbeToReference": "scope"}), PlusFileVideoSource(path): a PLUS
+sequence file (.seq.mha, .seq.nrrd ...) replayed; export_session_plus(session, path, cam=...) and
+session_from_plus_file(path, root) convert losslessly (images: the session's JPEG)
 SplitVideoSource(inner, "side-by-side"|"top-bottom"), StereoVideoSource(left, right): stereo video
 record_session(root, tracker, video=None, duration_s=..., progress=...) -> RecordingSummary
   (tracker=None: a camera alone; on_poll / on_video: taps on what is written)
@@ -27,6 +31,12 @@ from .align import (
     measure_alignment,
     nearest_offsets,
 )
+from .plus_files import (
+    PlusFileTrackerSource,
+    PlusFileVideoSource,
+    export_session_plus,
+    session_from_plus_file,
+)
 from .record import RecordingSummary, record_session
 from .sources import (
     EmulatedTrackerSource,
@@ -36,6 +46,7 @@ from .sources import (
     recorded_frames,
 )
 from .stereo import SplitVideoSource, StereoVideoSource, split_frame
+from .still import StillDetector, poll_until_still
 from .video import CaptureVideoSource, ReplayVideoSource, SimulatedVideoSource, VideoFrame, VideoSource
 
 __all__ = [
@@ -49,9 +60,15 @@ __all__ = [
     "CaptureVideoSource",
     "SimulatedVideoSource",
     "ReplayVideoSource",
+    "PlusFileTrackerSource",
+    "PlusFileVideoSource",
+    "export_session_plus",
+    "session_from_plus_file",
     "SplitVideoSource",
     "StereoVideoSource",
     "split_frame",
+    "StillDetector",
+    "poll_until_still",
     "measure_alignment",
     "AlignmentReport",
     "StreamTiming",

@@ -3,8 +3,9 @@
 The pattern (chessboard or ChArUco) is detected in every image of a folder
 (:func:`endolab.acquire.calibrate.detect_folder`) and posed in the camera by PnP with a known camera
 calibration (:func:`endolab.solvers.pnp.solve_pnp`: OpenCV's IPPE, refined through the camera model).
-The views are paired by order with the scope's poses and handed to
-:func:`endolab.acquire.calibrate.calibrate_hand_eye_poses`. Nothing here writes a file.
+The views are paired by order with the scope's (and a tracked board's) poses and handed to
+:func:`endolab.acquire.calibrate_handeye.calibrate_hand_eye_poses`, in any of its set-ups. Nothing here
+writes a file.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ __all__ = [
     "pose_detections",
     "calibrate_hand_eye_images",
     "calibrate_hand_eye_posed",
+    "add_pnp_to_report",
 ]
 
 
@@ -136,68 +138,81 @@ def calibrate_hand_eye_images(
     folder,
     pattern,
     camera,
-    method: str = "tsai",
+    method: str | None = None,
     *,
-    tracker_sigma: tuple[float, float] = (0.25, 0.005),
-    camera_sigma: tuple[float, float] = (0.5, 0.005),
+    board=None,
+    setup: str = "moving-scope",
     progress: Progress | None = None,
+    **noise,
 ) -> CalibrationRun:
-    """Hand-eye calibration (AX = XB) from the scope's poses and a folder of its images of a pattern.
+    """Hand-eye calibration from the scope's (and board's) poses and a folder of its images of a pattern.
 
     Parameters
     ----------
     scope : endolab.io.calibration_inputs.ToolPoses
         ``T_tracker_scope`` per image (mm), in the images' natural name order.
     folder : str or pathlib.Path
-        The scope camera's images of a still chessboard or ChArUco board, one per scope pose.
+        The scope camera's images of a chessboard or ChArUco board, one per scope pose.
     pattern : Chessboard or CharucoBoard
     camera : endolab.camera.CameraModel
         The scope camera's calibration, for PnP.
-    method, tracker_sigma, camera_sigma
-        As :func:`endolab.acquire.calibrate.calibrate_hand_eye_poses`.
+    method, board, setup
+        As :func:`endolab.acquire.calibrate_handeye.calibrate_hand_eye_poses` (``board``:
+        ``T_tracker_gridmarker`` per image).
     progress : callable(i, n, name), optional
+    **noise
+        ``tracker_sigma``, ``camera_sigma``, ``still_tol``, passed to
+        :func:`~endolab.acquire.calibrate_handeye.calibrate_hand_eye_poses`.
 
     Returns
     -------
     CalibrationRun
-        ``T_scope_cam`` and ``T_tracker_grid``; the report adds each view's PnP RMS (px) and the images
-        that gave no pose. Views without a pose or a tracked scope are left out.
+        The set-up's transforms (``T_scope_cam`` and ``T_tracker_grid`` or ``T_gridmarker_grid``); the
+        report adds each view's PnP RMS (px) and the images that gave no pose. Views without a pose or
+        a tracked marker are left out.
 
     Raises
     ------
     InputError
-        A different number of images and scope poses; fewer than 3 views with both.
+        A different number of images and scope poses; fewer than 3 views with every pose; the errors
+        of :func:`~endolab.acquire.calibrate_handeye.calibrate_hand_eye_poses`.
     DetectionError
         The pattern posed in no image.
     DegenerateInputError
         Rotations about one axis only, or pure translations.
     """
     from ..io.calibration_inputs import files_sha256
+    from .calibrate_handeye import check_setup
 
+    method = check_setup(setup, method, board is not None)  # before the images are read
     poses = pose_folder(folder, pattern, camera, progress=progress)
-    n, m = len(poses.files), len(scope.T_tracker_tool)
-    if n != m:
-        raise InputError(
-            f"{n} images in {folder} but {m} scope poses; the views are paired by order (images by name), "
-            "so give one scope pose per image"
-        )
-    sigmas = {"tracker_sigma": tracker_sigma, "camera_sigma": camera_sigma}
-    where = f"images in {folder}"
-    return calibrate_hand_eye_posed(scope, poses, pattern, method, where, files_sha256(poses.files), **sigmas)
+    n = len(poses.files)
+    for what, tool in (("scope", scope), ("board", board)):
+        m = n if tool is None else len(tool.T_tracker_tool)
+        if n != m:
+            raise InputError(
+                f"{n} images in {folder} but {m} {what} poses; the views are paired by order (images by "
+                f"name), so give one {what} pose per image"
+            )
+    where, sha = f"images in {folder}", files_sha256(poses.files)
+    return calibrate_hand_eye_posed(
+        scope, poses, pattern, method, where, sha, board=board, setup=setup, **noise
+    )
 
 
 def calibrate_hand_eye_posed(
     scope,
     poses: PatternPoses,
     pattern,
-    method: str = "tsai",
+    method: str | None = None,
     where: str = "views",
     data_sha256: str | None = None,
     *,
-    tracker_sigma: tuple[float, float] = (0.25, 0.005),
-    camera_sigma: tuple[float, float] = (0.5, 0.005),
+    board=None,
+    setup: str = "moving-scope",
+    **noise,
 ) -> CalibrationRun:
-    """Hand-eye calibration (AX = XB) from the scope's poses and the pattern's PnP poses, view by view.
+    """Hand-eye calibration from the scope's (and board's) poses and the pattern's PnP poses, view by view.
 
     Parameters
     ----------
@@ -205,7 +220,7 @@ def calibrate_hand_eye_posed(
         ``T_tracker_scope`` per view (mm), as many as ``poses.files``.
     poses : PatternPoses
         From :func:`pose_folder` or :func:`pose_detections`.
-    pattern, method, tracker_sigma, camera_sigma
+    pattern, method, board, setup, **noise
         As :func:`calibrate_hand_eye_images`.
     where : str
         The views, as the errors name them (``"images in views/"``).
@@ -221,7 +236,7 @@ def calibrate_hand_eye_posed(
         The pattern posed in no view.
     """
     from ..io.calibration_inputs import ToolPoses
-    from .calibrate import calibrate_hand_eye_poses
+    from .calibrate_handeye import calibrate_hand_eye_poses
 
     n = len(poses.files)
     ok = np.isfinite(poses.rms_px)
@@ -243,26 +258,54 @@ def calibrate_hand_eye_posed(
         scope,
         camera_poses,
         method,
-        tracker_sigma=tracker_sigma,
-        camera_sigma=camera_sigma,
+        board=board,
+        setup=setup,
         view_names=names,
         extra=extra,
         data_sha256=data_sha256,
+        **noise,
     )
-    rms = poses.rms_px[ok]
+    return add_pnp_to_report(run, names, poses.rms_px, poses.rejected, pattern)
+
+
+def add_pnp_to_report(run: CalibrationRun, names, pnp_rms_px, rejected: dict, pattern) -> CalibrationRun:
+    """A hand-eye run's report with each view's PnP reprojection RMS and the views that gave no pose.
+
+    Parameters
+    ----------
+    run : CalibrationRun
+        Of :func:`endolab.acquire.calibrate.calibrate_hand_eye_poses`, with ``names`` as its view names.
+    names : sequence of str
+        Every view's name, in order.
+    pnp_rms_px : array_like, shape (N,)
+        PnP reprojection RMS per view (px); NaN where the view gave no pose.
+    rejected : dict of str to str
+        By view name, why it gave no pose.
+    pattern : Chessboard or CharucoBoard
+
+    Returns
+    -------
+    CalibrationRun
+        The same record, result and bound; the report's summary adds the PnP line (and the views
+        without a pose), its table a ``PnP RMS (px)`` column.
+    """
+    rms_all = np.asarray(pnp_rms_px, float)
+    ok = np.isfinite(rms_all)
+    rms = rms_all[ok]
     summary = (
         *run.report.summary,
         ("pattern", describe_pattern(pattern)),
         (
             "PnP reprojection RMS",
-            f"median {np.median(rms):.3f} px, largest {np.max(rms):.3f} px ({int(ok.sum())} of {n} views)",
+            f"median {np.median(rms):.3f} px, largest {np.max(rms):.3f} px ({int(ok.sum())} of {len(names)} "
+            "images)",
         ),
     )
-    if poses.rejected:
-        summary += (("no pose from", ", ".join(poses.rejected)),)
-    by_name = dict(zip(names, poses.rms_px, strict=True))
+    if rejected:
+        summary += (("no pose from", ", ".join(rejected)),)
+    by_name = dict(zip(names, rms_all, strict=True))
     rows = tuple((*r[:3], f"{by_name[r[0]]:.3f}", r[3]) for r in run.report.rows)
-    rows += tuple((name, "", "", "", f"not used: {why}") for name, why in poses.rejected.items())
+    rows += tuple((name, "", "", "", f"not used: {why}") for name, why in rejected.items())
     columns = ("view", "residual (mm)", "residual (deg)", "PnP RMS (px)", "flag")
     report = replace(run.report, summary=summary, rows=rows, columns=columns)
     return CalibrationRun(run.record, run.result, report, run.bound)

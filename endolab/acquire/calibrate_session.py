@@ -216,7 +216,7 @@ def calibrate_hand_eye_session(
     session,
     pattern,
     camera,
-    method: str = "tsai",
+    method: str | None = None,
     select: ViewSelection | None = None,
     *,
     tracker_sigma: tuple[float, float] = (0.25, 0.005),
@@ -232,7 +232,8 @@ def calibrate_hand_eye_session(
     camera : endolab.camera.CameraModel
         The scope camera's calibration (``--camera``).
     method, tracker_sigma, camera_sigma
-        As :func:`endolab.acquire.calibrate_images.calibrate_hand_eye_images`.
+        As :func:`endolab.acquire.calibrate_images.calibrate_hand_eye_images` (the moving-scope set-up,
+        AX = XB; ``method`` None: its default).
     select : ViewSelection, optional
         The camera, the scope's tool and its tracker, the rules.
 

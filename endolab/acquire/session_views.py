@@ -200,8 +200,10 @@ def _frames(s: Session, cams: tuple, split: str | None, max_pair_s: float):
     return out
 
 
-def pick_session_tool(s, tool: str | None, dev: str = "ndi0") -> str:
-    """The tool of session ``s`` to calibrate: ``tool`` (``--tool``), or the only one tracked on ``dev``.
+def pick_session_tool(s, tool: str | None, dev: str = "ndi0", *, tool_option: str = "--tool") -> str:
+    """The tool of session ``s`` to calibrate: ``tool``, or the only one tracked on ``dev``.
+
+    ``tool_option`` is the command-line option that names ``tool``, for the messages.
 
     Raises
     ------
@@ -219,11 +221,14 @@ def pick_session_tool(s, tool: str | None, dev: str = "ndi0") -> str:
     if tool is None:
         if len(tools) > 1:
             raise InputError(
-                f"session {s.path} tracked {len(tools)} tools ({', '.join(tools)}); pick one with --tool NAME"
+                f"session {s.path} tracked {len(tools)} tools ({', '.join(tools)}); pick one with "
+                f"{tool_option} NAME"
             )
         return tools[0]
     if tool not in tools:
-        raise InputError(f"session {s.path} has no tool {tool!r} (it has: {', '.join(tools)}); check --tool")
+        raise InputError(
+            f"session {s.path} has no tool {tool!r} (it has: {', '.join(tools)}); check {tool_option}"
+        )
     return tool
 
 

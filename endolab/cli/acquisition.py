@@ -12,6 +12,9 @@ __all__ = [
     "add_acquisition_commands",
     "add_tracker_options",
     "add_camera_options",
+    "add_video_options",
+    "capture_options",
+    "tool_specs",
     "tracker_source",
     "capture_source",
     "start_camera",
@@ -100,21 +103,10 @@ def add_tracker_options(p, *, tool: bool = True) -> None:
     p.add_argument("--scenario", help="emulator scenario file")
 
 
-def add_camera_options(p, *, layout: str | None = "--stereo") -> None:
-    """The camera options of ``endolab record`` (and of ``calibrate``'s live form): ``--video``,
-    ``--video-right``, the one-device stereo split (option ``layout``, None: the parser has its own),
-    the capture requests and ``--video-paced``."""
-    p.add_argument("--video", metavar="SRC", help="camera: device index, file or URL")
-    p.add_argument(
-        "--video-right", metavar="SRC", help="stereo from two devices: the right camera (--video is the left)"
-    )
-    if layout is not None:
-        p.add_argument(
-            layout,
-            choices=("side-by-side", "top-bottom"),
-            help="stereo from one device: split each --video frame into views 'left' and 'right'",
-        )
-    p.add_argument("--fps", type=positive_float, help="camera frame rate to request (Hz)")
+def add_camera_options(p, fps_help: str = "camera frame rate to request (Hz)") -> None:
+    """``--fps --width --height --fourcc --backend``: what to ask of a camera (``--video SRC``), and
+    ``--video-paced`` for a file standing in for one."""
+    p.add_argument("--fps", type=positive_float, help=fps_help)
     p.add_argument("--width", type=positive_int, help="camera frame width to request (px)")
     p.add_argument("--height", type=positive_int, help="camera frame height to request (px)")
     p.add_argument("--fourcc", type=_fourcc, help="camera pixel format to request, e.g. MJPG or YUYV")
@@ -128,6 +120,48 @@ def add_camera_options(p, *, layout: str | None = "--stereo") -> None:
         action="store_true",
         help="--video is a file standing in for a camera: deliver its frames at its frame rate",
     )
+
+
+def add_video_options(p, *, layout: str | None = "--stereo", fps_help: str | None = None) -> None:
+    """The camera options of ``endolab record`` (and of ``calibrate``'s live form): ``--video``,
+    ``--video-right``, the one-device stereo split (option ``layout``; None: the parser has its own) and
+    :func:`add_camera_options`."""
+    p.add_argument("--video", metavar="SRC", help="camera: device index, file or URL")
+    p.add_argument(
+        "--video-right", metavar="SRC", help="stereo from two devices: the right camera (--video is the left)"
+    )
+    if layout is not None:
+        p.add_argument(
+            layout,
+            choices=("side-by-side", "top-bottom"),
+            help="stereo from one device: split each --video frame into views 'left' and 'right'",
+        )
+    add_camera_options(p, *([fps_help] if fps_help else []))
+
+
+def tool_specs(specs) -> list:
+    """``--tool NAME[=ROM]`` options as ToolSpecs; a missing or foreign .rom is refused before anything
+    connects."""
+    from ..io.ndi import ToolSpec
+
+    tools = []
+    for spec in specs or []:
+        name, _, rom = spec.partition("=")
+        tools.append(ToolSpec(name, rom=rom or None))
+        tools[-1].rom_bytes()
+    return tools
+
+
+def capture_options(args) -> dict:
+    """The ``CaptureVideoSource`` keywords of the camera options (:func:`add_camera_options`)."""
+    return {
+        "backend": args.backend,
+        "width": args.width,
+        "height": args.height,
+        "fps": args.fps,
+        "fourcc": args.fourcc,
+        "paced": args.video_paced,
+    }
 
 
 def tracker_source(args, tools=(), *, names_select: bool = False):
@@ -144,7 +178,6 @@ def tracker_source(args, tools=(), *, names_select: bool = False):
         ``--tool NAME``) instead of being refused.
     """
     from ..acquire import EmulatedTrackerSource, LiveTrackerSource
-    from ..io.ndi import ToolSpec
 
     tools = [t for t in tools or () if t]
     if args.emulate:
@@ -156,12 +189,7 @@ def tracker_source(args, tools=(), *, names_select: bool = False):
         return EmulatedTrackerSource(args.emulate, scenario=args.scenario)
     if not args.url:
         return None
-    specs = []
-    for spec in tools:
-        name, _, rom = spec.partition("=")
-        specs.append(ToolSpec(name, rom=rom or None))
-        specs[-1].rom_bytes()  # a missing or foreign .rom is refused before anything connects
-    return LiveTrackerSource(args.url, specs, baud=args.baud)
+    return LiveTrackerSource(args.url, tool_specs(tools), baud=args.baud)
 
 
 def capture_source(args, layout: str | None):
@@ -173,14 +201,7 @@ def capture_source(args, layout: str | None):
         if args.video_right is not None:
             raise InputError("--video-right is the right camera of a pair: give the left one with --video")
         return None
-    opts = {
-        "backend": args.backend,
-        "width": args.width,
-        "height": args.height,
-        "fps": args.fps,
-        "fourcc": args.fourcc,
-        "paced": args.video_paced,
-    }
+    opts = capture_options(args)
     if args.video_right is not None:
         if layout:
             raise InputError(
@@ -379,10 +400,8 @@ def add_acquisition_commands(sub) -> None:
     rec = sub.add_parser("record", help="record a tracker (and a camera) into a crash-safe session folder")
     rec.add_argument("--out", required=True, help="parent folder of the new session")
     add_tracker_options(rec)
-    add_camera_options(rec)
-    rec.add_argument(
-        "--simulate-video", action="store_true", help="record the simulated camera (at --fps, 30 by default)"
-    )
+    add_video_options(rec, fps_help="camera frame rate to request (Hz; simulated camera: 30 by default)")
+    rec.add_argument("--simulate-video", action="store_true", help="record the simulated camera (at --fps)")
     rec.add_argument("--duration", type=positive_float, help="seconds to record (default: until Ctrl-C)")
     rec.add_argument("--polls", type=positive_int, help="tracker polls to record")
     rec.add_argument(

@@ -2,10 +2,13 @@
 
 Procedures: ``camera`` (Zhang, from a folder of chessboard or ChArUco images), ``stereo`` (both
 cameras and ``T_right_left`` from pairs of images), ``pivot`` (a tracked tool's tip, from a recorded
-session or a pose file), ``hand-eye`` (AX = XB from scope poses and camera pose files, or a folder of
-images posed by PnP with a camera calibration) and ``invariant-point`` (paper 002's hand-eye from a
-fixed dot triangulated in the camera) and ``single-image`` (paper 000's single-image calibration from
-one image of a tilted pattern). The computation is :mod:`endolab.acquire.calibrate` and its
+session or a pose file), ``hand-eye`` (AX = XB moving the scope; with a tracked board AX = YB, or paper
+001's AX = BYC moving the board; from pose files, or a folder of images posed by PnP with a camera
+calibration), ``invariant-point`` (paper 002's hand-eye from a fixed dot triangulated in the camera),
+``single-image`` (paper 000's single-image calibration from one image of a tilted pattern) and
+``oblique`` (paper 000's oblique-scope calibration: the head's rotation centre, two single-image
+calibrations, ``O_IMG``; :mod:`.calibrate_oblique`, its computation in
+:mod:`endolab.experiments.oblique.procedure`). The computation is :mod:`endolab.acquire.calibrate` and its
 ``calibrate_*`` siblings; the file is written through :mod:`endolab.io.calibration_files` (the format
 from ``--out``'s suffix or ``--format``), atomically, and only after the calibration succeeded; the
 outputs are checked before any work, so a bad ``--out`` fails at once. Each procedure also runs from
@@ -20,6 +23,7 @@ from __future__ import annotations
 import argparse
 import re
 import sys
+import textwrap
 
 from ..errors import InputError
 from .calibrate_live import add_view_options, require_files, run_from_views, uses_views
@@ -45,17 +49,35 @@ Cramer-Rao bound uses the tracker noise of --sigma-trans-mm and --sigma-rot-rad.
 """
 
 _HANDEYE_EXAMPLES = """examples:
+  # moving-scope (AX = XB, the default): the scope moves, the pattern stays still
   endolab calibrate hand-eye --scope-poses 'views/calib.tracking.*.4x4' \\
       --camera-poses 'views/calib.left.camera.*.4x4' --out handeye.json --report handeye.html
-  endolab calibrate hand-eye --scope-poses scope.csv --tool scope --camera-poses T_cam_grid/ --out he.json
-  endolab convert he.json T_scope_cam.tfm --transform T_scope_cam   # one transform, for 3D Slicer
-  endolab calibrate hand-eye --scope-poses scope.csv --images views/ --camera camera.json \
+  endolab calibrate hand-eye --scope-poses scope.csv --tool scope --images views/ --camera camera.json \\
       --charuco 5x7 --square-mm 40 --marker-mm 20 --dictionary DICT_6X6_250 --out he.json
-AX = XB with the scope moving and the pattern still. --scope-poses: T_tracker_scope per view (NDI .csv,
-.seq.mha, a folder of 4x4 files or a glob of them); --camera-poses: T_cam_grid per view (the pattern in
-the camera), paired by order; or --images: one image per scope pose (natural name order), the pattern
-detected and posed by PnP with --camera's calibration (a chessboard must show all its corners).
-Writes T_scope_cam (camera to scope marker) and T_tracker_grid.
+  # tracked-board (AX = YB): the scope moves, the tracked board stays still
+  endolab calibrate hand-eye --setup tracked-board --scope-poses poses.csv --tool scope \\
+      --board-poses poses.csv --board-tool board --camera-poses T_cam_grid/ --out he.json
+  # moving-board (AX = BYC, paper 001): the scope is clamped, the tracked board moves
+  endolab calibrate hand-eye --setup moving-board --scope-poses poses.csv --tool scope \\
+      --board-poses poses.csv --board-tool board --images views/ --camera camera.json \\
+      --charuco 5x7 --square-mm 40 --marker-mm 20 --dictionary DICT_6X6_250 --out he.json --report he.html
+  endolab convert he.json T_scope_cam.tfm --transform T_scope_cam   # one transform, for 3D Slicer
+Poses, paired by order: --scope-poses T_tracker_scope and --board-poses T_tracker_gridmarker (the board's
+marker) per view (NDI .csv, .seq.mha, a folder of 4x4 files or a glob of them; one .csv may hold both
+tools), and --camera-poses T_cam_grid (the pattern in the camera) per view, or --images: one image per
+view (natural name order), the pattern detected and posed by PnP with --camera's calibration (a
+chessboard must show all its corners). T_dst_src maps points in src to dst.
+  moving-scope   T_tracker_scope[i] T_scope_cam T_cam_grid[i] = T_tracker_grid (the pattern still);
+                 writes T_scope_cam (camera to scope marker) and T_tracker_grid
+  tracked-board  T_tracker_scope[i] T_scope_cam = T_tracker_grid T_grid_cam[i] (the board still); writes
+                 T_scope_cam, T_tracker_grid and T_gridmarker_grid (the pattern in the board marker,
+                 through the board's mean pose)
+  moving-board   T_tracker_scope[i] T_scope_cam = T_tracker_gridmarker[i] T_gridmarker_grid T_grid_cam[i]
+                 (paper 001's X, Y, C; the scope still); writes T_scope_cam and T_gridmarker_grid
+--method, by set-up (the default first):
+{methods}
+The still body may move by --still-tol-mm / --still-tol-deg (default: 6 sqrt(3) times the tracker noise
+--sigma-trans-mm / --sigma-rot-rad, 2.6 mm and 3.0 deg for the defaults).
 """
 
 _STEREO_EXAMPLES = """examples:
@@ -90,8 +112,9 @@ Paper 000's single-image calibration: one image of a tilted plane pattern (20-50
 filling the image) gives a square-pixel camera, its radial distortion and the pattern's pose. div1 (the
 one-parameter division model) is always fitted; each other --model named (div2, kb: Kannala-Brandt,
 poly2: OpenCV's k1, k2) is kept when it lowers BIC by more than 10. The file holds the camera in its own
-model and T_cam_grid. Only endolab's .json holds a division or Kannala-Brandt camera; --model poly2 alone
-(with div1, which is always fitted) is the way to an OpenCV (.yml) file, when poly2 wins.
+model and T_cam_grid. Only endolab's .json holds a division camera; OpenCV's .yml holds radtan (poly2)
+and Kannala-Brandt (cv2.fisheye's K and D, marked fisheye_model: 1). --model poly2 or kb alone (with div1,
+which is always fitted) is the way to an OpenCV file, when that model wins.
 """
 
 
@@ -137,11 +160,12 @@ def _check_outputs(args) -> None:
 
 
 def _write(args, run) -> None:
-    from ..io.calibration_files import write_calibration
+    from ..io.calibration_files import not_kept, write_calibration
     from ..io.calibration_report import write_report
     from ..plotting.calibration_report import report_png
 
     written = write_calibration(run.record, args.out, args.format)
+    sys.stderr.write("".join(f"note: {line}\n" for line in not_kept(run.record, args.out, args.format)))
     if args.report is not None:
         rep = run.report
         png = report_png(rep)
@@ -195,7 +219,8 @@ def _pivot(args) -> int:
 
 
 def _hand_eye(args) -> int:
-    from ..acquire.calibrate import calibrate_hand_eye_poses, load_tool_poses
+    from ..acquire.calibrate import load_tool_poses
+    from ..acquire.calibrate_handeye import calibrate_hand_eye_poses, check_setup
     from ..acquire.calibrate_images import calibrate_hand_eye_images
     from ..io.calibration_files import read_calibration
 
@@ -204,15 +229,19 @@ def _hand_eye(args) -> int:
     require_files(args, "--scope-poses")
     if args.camera_poses is None and args.images is None:
         require_files(args, "--camera-poses")  # (or --images)
-    sigmas = {
+    check_setup(args.setup, args.method, args.board_poses is not None)  # before any file is read
+    opts = {
+        "setup": args.setup,
         "tracker_sigma": (args.sigma_trans_mm, args.sigma_rot_rad),
         "camera_sigma": (args.camera_sigma_trans_mm, args.camera_sigma_rot_rad),
+        "still_tol": (args.still_tol_mm, args.still_tol_deg),
     }
     if args.images is None:
         _check_outputs(args)
         scope = load_tool_poses(poses=args.scope_poses, tool=args.tool)
         camera = load_tool_poses(poses=args.camera_poses)
-        run = calibrate_hand_eye_poses(scope, camera, args.method, **sigmas)
+        board = _board_poses(args)
+        run = calibrate_hand_eye_poses(scope, camera, args.method, board=board, **opts)
     else:
         if args.camera is None:
             raise InputError(
@@ -224,11 +253,27 @@ def _hand_eye(args) -> int:
         _check_outputs(args)
         cam = read_calibration(args.camera).camera()
         scope = load_tool_poses(poses=args.scope_poses, tool=args.tool)
+        board = _board_poses(args)
         run = calibrate_hand_eye_images(
-            scope, args.images, pattern, cam, args.method, progress=_progress(args, "posing"), **sigmas
+            scope,
+            args.images,
+            pattern,
+            cam,
+            args.method,
+            board=board,
+            progress=_progress(args, "posing"),
+            **opts,
         )
     _write(args, run)
     return 0
+
+
+def _board_poses(args):
+    from ..acquire.calibrate import load_tool_poses
+
+    if args.board_poses is None:
+        return None
+    return load_tool_poses(poses=args.board_poses, tool=args.board_tool, tool_option="--board-tool")
 
 
 def _stereo(args) -> int:
@@ -287,9 +332,20 @@ def _single_image(args) -> int:
     return 0
 
 
-def _add_single_image(sub) -> None:
+def sic_model_option(p) -> None:
+    """``--model``: the single-image calibration's radial models (single-image, oblique)."""
     from ..acquire.calibrate_sic import SIC_MODELS
 
+    p.add_argument(
+        "--model",
+        nargs="+",
+        choices=tuple(SIC_MODELS),
+        default=list(SIC_MODELS),
+        help="radial models to fit (all); div1 is always fitted, the best by BIC is kept",
+    )
+
+
+def _add_single_image(sub) -> None:
     si = sub.add_parser(
         "single-image",
         help="paper 000's single-image calibration (camera, distortion, pose) from one pattern image",
@@ -301,13 +357,7 @@ def _add_single_image(sub) -> None:
     )
     si.add_argument("--image", metavar="FILE", help="the image of the pattern")
     _pattern_options(si, required=True)
-    si.add_argument(
-        "--model",
-        nargs="+",
-        choices=tuple(SIC_MODELS),
-        default=list(SIC_MODELS),
-        help="radial models to fit (all); div1 is always fitted, the best by BIC is kept",
-    )
+    sic_model_option(si)
     _outputs(si)
     add_view_options(si, "single-image")
     si.set_defaults(func=_single_image)
@@ -369,18 +419,37 @@ def _add_stereo(sub) -> None:
 
 
 def _add_hand_eye(sub) -> None:
-    from ..solvers.handeye import HAND_EYE_METHODS
+    from ..acquire.calibrate_handeye import DEFAULT_METHODS, HAND_EYE_SETUPS, SETUP_METHODS
 
+    methods = "\n".join(
+        textwrap.fill(
+            ", ".join(dict.fromkeys((DEFAULT_METHODS[k], *v))),
+            100,
+            initial_indent=f"  {k:<15}",
+            subsequent_indent=" " * 17,
+            break_on_hyphens=False,
+        )
+        for k, v in SETUP_METHODS.items()
+    )
     he = sub.add_parser(
         "hand-eye",
-        help="hand-eye calibration (AX = XB, moving the scope) from scope and camera pose files",
+        help="hand-eye calibration (AX = XB, AX = YB, AX = BYC) from pose files or images",
         description="Find T_scope_cam, the camera in the scope marker's frame, from the tracked scope's "
-        "poses and the pattern's pose in the camera at each view (Tsai & Lenz 1989 and the others).",
-        epilog=_HANDEYE_EXAMPLES,
+        "poses and the pattern's pose in the camera at each view: moving the scope (AX = XB, Tsai & Lenz "
+        "1989 and the others; AX = YB with a tracked board, Li et al. 2010) or moving a tracked board "
+        "(AX = BYC, paper 001).",
+        epilog=_HANDEYE_EXAMPLES.format(methods=methods),
         formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    he.add_argument(
+        "--setup", choices=HAND_EYE_SETUPS, default="moving-scope", help="what moved (moving-scope: AX = XB)"
     )
     he.add_argument("--scope-poses", metavar="PATH", help="T_tracker_scope per view")
     he.add_argument("--tool", metavar="NAME", help="the scope's tool name in --scope-poses, if several")
+    he.add_argument(
+        "--board-poses", metavar="PATH", help="tracked-board, moving-board: T_tracker_gridmarker per view"
+    )
+    he.add_argument("--board-tool", metavar="NAME", help="the board's tool name in --board-poses, if several")
     views = he.add_mutually_exclusive_group()
     views.add_argument("--camera-poses", metavar="PATH", help="T_cam_grid per view, same order")
     views.add_argument("--images", metavar="DIR", help="or: the scope's image per view (sorted by name)")
@@ -391,11 +460,15 @@ def _add_hand_eye(sub) -> None:
     he.add_argument("--square-mm", type=float, metavar="MM", help="--images: side of a square (mm)")
     he.add_argument("--marker-mm", type=float, metavar="MM", help="ChArUco: side of a marker (mm)")
     he.add_argument("--dictionary", default="DICT_4X4_1000", help="ChArUco: dictionary (DICT_4X4_1000)")
-    he.add_argument("--method", choices=HAND_EYE_METHODS, default="tsai", help="closed form (tsai)")
+    methods = tuple(dict.fromkeys(m for v in SETUP_METHODS.values() for m in v))
+    defaults = ", ".join(f"{m} ({k})" for k, m in DEFAULT_METHODS.items())
+    he.add_argument("--method", choices=methods, help=f"closed form of the set-up (default {defaults})")
     he.add_argument("--sigma-trans-mm", type=float, default=0.25, help="tracker noise for the bound (0.25)")
     he.add_argument("--sigma-rot-rad", type=float, default=0.005, help="tracker noise for the bound (0.005)")
     he.add_argument("--camera-sigma-trans-mm", type=float, default=0.5, help="camera pose noise (0.5)")
     he.add_argument("--camera-sigma-rot-rad", type=float, default=0.005, help="camera pose noise (0.005)")
+    he.add_argument("--still-tol-mm", type=float, metavar="MM", help="how far the still body may move")
+    he.add_argument("--still-tol-deg", type=float, metavar="DEG", help="how far the still body may turn")
     _outputs(he)
     add_view_options(he, "hand-eye")
     he.set_defaults(func=_hand_eye)
@@ -469,7 +542,9 @@ def _add_pivot(sub) -> None:
 
 
 def add_calibrate_commands(sub) -> None:
-    """Add ``calibrate camera|pivot|hand-eye|stereo|invariant-point|single-image`` to the parsers ``sub``."""
+    """Add ``calibrate camera|pivot|hand-eye|stereo|invariant-point|single-image|oblique`` to ``sub``."""
+    from .calibrate_oblique import add_oblique
+
     cal = sub.add_parser(
         "calibrate",
         help="calibrate a camera or a tracked tool; write a calibration file and a report",
@@ -477,8 +552,9 @@ def add_calibrate_commands(sub) -> None:
         "the suffix) and, with --report, a PNG/HTML report: residuals per view, coverage, the Cramer-Rao "
         "bound of the achieved design, outliers.",
         epilog="Procedures: camera, pivot, hand-eye (from pose files or images), stereo, invariant-point "
-        "(paper 002's hand-eye from a fixed dot), single-image (paper 000's SIC). Run 'endolab "
-        "calibrate PROCEDURE --help' for its options and examples.",
+        "(paper 002's hand-eye from a fixed dot), single-image (paper 000's SIC), oblique (paper 000's "
+        "oblique-scope calibration, from a recorded session, the emulator or a live tracker and camera). "
+        "Run 'endolab calibrate PROCEDURE --help' for its options and examples.",
     )
     cal.set_defaults(func=lambda _args: (cal.print_help(sys.stderr), 2)[1])
     procs = cal.add_subparsers(dest="calibrate_action", metavar="PROCEDURE")
@@ -488,3 +564,4 @@ def add_calibrate_commands(sub) -> None:
     _add_stereo(procs)
     _add_invariant_point(procs)
     _add_single_image(procs)
+    add_oblique(procs)

@@ -6,7 +6,7 @@ Each procedure of :mod:`.calibrate` gains, beside its folder and file options:
   session by :func:`endolab.acquire.session_views.select_views` (detected, still, distinct, at most
   ``--max-views``), the procedure computed by :mod:`endolab.acquire.calibrate_session`;
 * the live form: the tracker and camera options of ``endolab record`` (the same definitions,
-  :func:`.acquisition.add_tracker_options`, :func:`.acquisition.add_camera_options`), which record a
+  :func:`.acquisition.add_tracker_options`, :func:`.acquisition.add_video_options`), which record a
   session -- kept in ``--keep-session DIR``, by default a new folder beside ``--out`` named after it --
   for ``--duration S``, until ``--views N`` usable views were counted
   (:class:`endolab.acquire.live_views.LiveViewCounter`), or until Ctrl-C, and then calibrate from it
@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import EndolabError, InputError
-from .acquisition import add_camera_options, add_tracker_options, positive_float, positive_int
+from .acquisition import add_tracker_options, add_video_options, positive_float, positive_int
 
 __all__ = ["add_view_options", "uses_views", "run_from_views", "require_files"]
 
@@ -141,7 +141,7 @@ def add_view_options(p, procedure: str) -> None:
     )
     add_tracker_options(live, tool=False)
     if spec.video:
-        add_camera_options(live, layout=None)
+        add_video_options(live, layout=None)
     live.add_argument(
         "--keep-session",
         metavar="DIR",
@@ -197,6 +197,14 @@ def _prepare(args, procedure: str) -> dict:
             raise InputError("give the pattern: --chessboard COLSxROWS or --charuco SXxSY")
         out["pattern"] = _pattern(args)
     if procedure == "hand-eye":
+        if args.setup != "moving-scope" or args.board_poses is not None:
+            raise InputError(
+                "--session and the live form take --setup moving-scope (the scope moved, the pattern still "
+                "and untracked); a tracked board's set-ups read pose files (--board-poses)"
+            )
+        from ..acquire.calibrate_handeye import check_setup
+
+        out["method"] = check_setup(args.setup, args.method, False)
         if args.camera is None:
             raise InputError("hand-eye from video needs the camera's calibration: --camera FILE")
         out["camera"] = read_calibration(args.camera).camera()
@@ -236,7 +244,7 @@ def _compute(args, procedure: str, session, inputs: dict, select):
             session,
             inputs["pattern"],
             inputs["camera"],
-            args.method,
+            inputs["method"],
             select,
             tracker_sigma=sigma,
             camera_sigma=cam_sigma,

@@ -26,6 +26,7 @@ Public API
 CalibrationRecord, from_results(*results, data_sha256=None, bound=None, extra=None)
 read_calibration(path, fmt=None, *, transform=None) -> CalibrationRecord
 write_calibration(record, path, fmt=None, *, transform=None) -> list[Path]
+not_kept(record, path, fmt=None) -> list[str]   (what a format leaves out of the record, in words)
 detect_format(path, *, writing=False) -> str;  FORMATS
 """
 
@@ -44,9 +45,11 @@ __all__ = [
     "CalibrationRecord",
     "from_results",
     "FORMATS",
+    "FORMAT_MODELS",
     "detect_format",
     "read_calibration",
     "write_calibration",
+    "not_kept",
 ]
 
 #: The formats, by the name ``--from`` / ``--to`` take.
@@ -214,15 +217,61 @@ _FORMAT_NAMES = {
 }
 
 
+#: The camera models each format holds when it holds a camera (endolab's JSON: every one of
+#: ``CAMERA_MODELS``); ITK files, PLUS configurations and a single 4x4 ``.txt`` hold no camera.
+FORMAT_MODELS = {
+    "opencv": ("radtan", "kannala_brandt"),
+    "sksurgery": ("radtan",),
+}
+
+
+def _holds_camera(path: Path, fmt: str) -> bool:
+    """Whether ``fmt`` at ``path`` stores a camera (ITK files, PLUS configurations and a single 4x4
+    ``.txt`` hold transforms only)."""
+    return fmt in ("endolab", "opencv") or (fmt == "sksurgery" and path.suffix.lower() != ".txt")
+
+
 def _check_camera_model(record: CalibrationRecord, path: Path, fmt: str) -> None:
-    """Refuse a camera that is not radtan in a format that would keep it as (or drop it from) radtan."""
-    if fmt == "endolab" or record.K is None or record.camera_model == "radtan":
+    """Refuse a camera model a format would store as another model's."""
+    if fmt == "endolab" or not _holds_camera(path, fmt) or record.K is None:
         return
+    if record.camera_model in FORMAT_MODELS[fmt]:
+        return
+    kb = record.camera_model == "kannala_brandt"
+    fisheye = " or .yml (OpenCV FileStorage as cv2.fisheye's K, D)" if kb else ""
     raise InputError(
         f"{path}: this calibration holds {describe_camera_model(record.camera_model)}, which "
-        f"{_FORMAT_NAMES[fmt]} cannot store; write .json (endolab's format keeps every camera model), or "
-        "calibrate with --model poly2 for OpenCV's radtan"
+        f"{_FORMAT_NAMES[fmt]} cannot store; write .json (endolab's format keeps every camera model)"
+        f"{fisheye}, or calibrate with --model poly2 for OpenCV's radtan"
     )
+
+
+def not_kept(record: CalibrationRecord, path, fmt: str | None = None) -> list[str]:
+    """What writing ``record`` to ``path`` in ``fmt`` leaves out, as sentences for the user (empty when
+    the format keeps it all); the writer itself leaves it out without a word (library code never prints).
+
+    Only endolab's JSON holds named points (:attr:`CalibrationRecord.points`); the others hold no
+    place for them.
+
+    Raises
+    ------
+    InputError
+        An unknown or ambiguous format (as :func:`write_calibration`).
+    """
+    path = Path(path)
+    fmt = detect_format(path, writing=True) if fmt is None else _check_format(fmt, path, writing=True)
+    if fmt == "endolab":
+        return []
+    out = []
+    if record.K is not None and not _holds_camera(path, fmt):
+        out.append(f"{path} ({fmt}) holds transforms only: the camera is left out (keep the .json beside it)")
+    if record.points:
+        names = ", ".join(sorted(record.points))
+        out.append(
+            f"{path} ({fmt}) leaves out the named points {names}: only endolab's .json holds them (keep "
+            "the .json beside it)"
+        )
+    return out
 
 
 def write_calibration(
@@ -235,16 +284,18 @@ def write_calibration(
     PLUS files keep no solver residuals except OpenCV's ``avg_reprojection_error`` and endolab's
     ``endolab_provenance`` string); endolab's JSON keeps everything.
 
-    Only endolab's JSON holds a camera model other than radtan (``record.camera_model``); the other
-    formats refuse such a record (before anything is written) rather than store its coefficients as
-    OpenCV's or drop the camera silently.
+    Only endolab's JSON holds every camera model (``record.camera_model``); OpenCV FileStorage holds
+    radtan and Kannala-Brandt (``fisheye_model: 1``, :mod:`.opencv_fs`), a SciKit-Surgery folder radtan
+    only (:data:`FORMAT_MODELS`). These refuse a model they cannot hold (before anything is written)
+    rather than store its coefficients as another model's. ITK files, PLUS configurations and a single
+    4x4 ``.txt`` hold transforms only and leave any camera out (:func:`not_kept` says so).
 
     Raises
     ------
     InputError
         Unknown or ambiguous format, wrong suffix, nothing the format can hold, several transforms
-        for a one-transform format without ``transform``, or a camera that is not radtan for a
-        format other than endolab's.
+        for a one-transform format without ``transform``, or a camera model the format does not
+        hold.
     """
     if not isinstance(record, CalibrationRecord):
         raise InputError(f"record must be a CalibrationRecord; got {type(record).__name__}")

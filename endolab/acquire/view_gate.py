@@ -50,6 +50,8 @@ __all__ = [
     "STATES",
     "ViewRule",
     "ViewGate",
+    "pose_speed",
+    "views_too_close",
 ]
 
 SCOPE_NOT_SEEN = "scope not seen"
@@ -205,25 +207,66 @@ class ViewGate:
         """Least-squares velocity of the window's poses: (mm/s, deg/s); NaN with fewer than 3 poses."""
         if len(self._t) < 3:
             return math.nan, math.nan
-        t = np.array(self._t)
-        T = np.array(self._T)
-        dt = t - t.mean()
-        den = float(dt @ dt)
-        if den <= 0:
-            return math.nan, math.nan
-        p = T[:, :3, 3]
-        w = se3.log_so3(np.swapaxes(T[-1, :3, :3], -1, -2) @ T[:, :3, :3])  # rotation relative to the newest
-        v = dt @ (p - p.mean(0)) / den
-        om = dt @ (w - w.mean(0)) / den
-        return float(np.linalg.norm(v)), float(np.degrees(np.linalg.norm(om)))
+        return pose_speed(np.array(self._t), np.array(self._T))
 
     def _too_close(self, T: np.ndarray) -> bool:
-        if not self.taken:
-            return False
-        V = np.array(self.taken)
-        rot = np.degrees(se3.rotation_angle_rad(np.swapaxes(V[:, :3, :3], -1, -2) @ T[:3, :3]))
-        trans = np.linalg.norm(V[:, :3, 3] - T[:3, 3], axis=1)
-        close = (rot < self.rule.min_rotation_deg) & (trans < self.rule.min_translation_mm)
+        close = views_too_close(self.taken, T, self.rule.min_rotation_deg, self.rule.min_translation_mm)
         if close.any():
+            trans = np.linalg.norm(np.array(self.taken)[:, :3, 3] - T[:3, 3], axis=1)
             self.closest_view = int(np.flatnonzero(close)[np.argmin(trans[close])])
         return bool(close.any())
+
+
+def pose_speed(t_s, T) -> tuple[float, float]:
+    """Least-squares velocity of poses: the speed of the origin (mm/s) and of the rotation (deg/s).
+
+    The slopes of the origin and of the rotation vector relative to the newest pose, fitted over all the
+    poses: the tracker's jitter averages out (a slope, not a difference of two samples).
+
+    Parameters
+    ----------
+    t_s : array_like, shape (N,)
+        Sample times (s).
+    T : array_like, shape (N, 4, 4)
+        ``T_tracker_tool`` (mm), all tracked.
+
+    Returns
+    -------
+    (float, float)
+        NaN with fewer than 3 poses or no spread in time.
+    """
+    t, T = np.asarray(t_s, float), np.asarray(T, float)
+    if len(t) < 3:
+        return math.nan, math.nan
+    dt = t - t.mean()
+    den = float(dt @ dt)
+    if den <= 0:
+        return math.nan, math.nan
+    p = T[:, :3, 3]
+    w = se3.log_so3(np.swapaxes(T[-1, :3, :3], -1, -2) @ T[:, :3, :3])  # rotation relative to the newest
+    v = dt @ (p - p.mean(0)) / den
+    om = dt @ (w - w.mean(0)) / den
+    return float(np.linalg.norm(v)), float(np.degrees(np.linalg.norm(om)))
+
+
+def views_too_close(taken, T, min_rotation_deg: float, min_translation_mm: float) -> np.ndarray:
+    """Which views taken are within both ``min_rotation_deg`` and ``min_translation_mm`` of pose ``T``.
+
+    Parameters
+    ----------
+    taken : sequence of numpy.ndarray (4, 4)
+        The poses of the views taken (mm).
+    T : numpy.ndarray, shape (4, 4)
+    min_rotation_deg, min_translation_mm : float
+
+    Returns
+    -------
+    numpy.ndarray of bool, shape (len(taken),)
+    """
+    if not len(taken):
+        return np.zeros(0, bool)
+    V = np.asarray(taken, float)
+    T = np.asarray(T, float)
+    rot = np.degrees(se3.rotation_angle_rad(np.swapaxes(V[:, :3, :3], -1, -2) @ T[:3, :3]))
+    trans = np.linalg.norm(V[:, :3, 3] - T[:3, 3], axis=1)
+    return (rot < min_rotation_deg) & (trans < min_translation_mm)

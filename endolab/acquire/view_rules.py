@@ -7,7 +7,9 @@ calibrate ... --views N`` stops when N are usable). The rules, for one frame:
 1. (tracked procedures: hand-eye, invariant-point) the tool has a pose at the frame's time and is
    *still* about it: :func:`pose_motion` over ``+-still_window_s`` under ``still_mm`` and
    ``still_deg`` (a moving scope blurs the image and turns any camera/tracker latency into a pose
-   error);
+   error). A recorded session has the samples after the frame too, so the window is centred on it;
+   the live view gate (:mod:`endolab.acquire.view_gate`) measures the same least-squares speed over the
+   samples before the frame;
 2. (tracked) it is *distinct*: its pose differs from every view kept by at least ``min_change_deg``
    or ``min_change_mm`` (a scope held at one pose gives one view, not thirty);
 3. the detector finds what the procedure needs (a pattern, a dot in both images) -- run at most once
@@ -26,8 +28,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import se3
 from ..errors import DetectionError, InputError
+from .view_gate import pose_speed, views_too_close
 
 __all__ = ["REASONS", "ViewCriteria", "ViewPicker", "PatternDetector", "pose_motion"]
 
@@ -120,10 +122,10 @@ class PatternDetector:
 def pose_motion(t_s, T, t_query_s, *, window_s: float, max_gap_s: float):
     """How far a tracked tool moves over ``+-window_s`` about each query time.
 
-    The motion is twice the difference between the mean pose of the samples in ``[t - w, t)`` and that
-    of the samples in ``[t, t + w]`` (mean position; chordal mean rotation, Markley et al. 2007): for a
-    tool moving at constant speed, its displacement from ``t - w`` to ``t + w``, with the samples'
-    noise averaged rather than added.
+    The motion is the least-squares velocity of the samples in ``[t - w, t + w]``
+    (:func:`~endolab.acquire.view_gate.pose_speed`, the live view gate's) times the window's length
+    ``2 w``: for a tool moving at constant speed, its displacement from ``t - w`` to ``t + w``, with the
+    samples' jitter averaged rather than added.
 
     Parameters
     ----------
@@ -152,16 +154,12 @@ def pose_motion(t_s, T, t_query_s, *, window_s: float, max_gap_s: float):
     for k, q in enumerate(tq):
         lo, hi = np.searchsorted(t, q - window_s, "left"), np.searchsorted(t, q + window_s, "right")
         ts = t[lo:hi]
-        if len(ts) < 2 or not ok[lo:hi].all() or ts[0] > q - window_s + max_gap_s:
+        if len(ts) < 3 or not ok[lo:hi].all() or ts[0] > q - window_s + max_gap_s:
             continue
         if ts[-1] < q + window_s - max_gap_s or np.any(np.diff(ts) > max_gap_s):
             continue
-        before, after = T[lo:hi][ts < q], T[lo:hi][ts >= q]
-        if not len(before) or not len(after):
-            continue
-        a, b = se3.average_transforms(before), se3.average_transforms(after)
-        trans[k] = 2.0 * float(se3.trans_err_mm(a, b))
-        rot[k] = 2.0 * float(se3.rot_err_deg(a, b))
+        v_mm_s, w_deg_s = pose_speed(ts, T[lo:hi])
+        trans[k], rot[k] = 2.0 * window_s * v_mm_s, 2.0 * window_s * w_deg_s
     return trans, rot
 
 
@@ -254,10 +252,7 @@ class ViewPicker:
 
     def _pose_distinct(self, T: np.ndarray) -> bool:
         c = self.criteria
-        for k in self.kept:
-            if se3.rot_err_deg(k.T, T) < c.min_change_deg and se3.trans_err_mm(k.T, T) < c.min_change_mm:
-                return False
-        return True
+        return not views_too_close([k.T for k in self.kept], T, c.min_change_deg, c.min_change_mm).any()
 
     def _image_distinct(self, obs) -> bool:
         ids, uv = np.asarray(obs.ids), np.asarray(obs.image_points, float)

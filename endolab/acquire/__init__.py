@@ -12,7 +12,11 @@ PlusFileTrackerSource(path, names={"ProbeToReference": "scope"}), PlusFileVideoS
 sequence file (.seq.mha, .seq.nrrd ...) replayed; export_session_plus(session, path, cam=...) and
 session_from_plus_file(path, root) convert losslessly (images: the session's JPEG)
 SplitVideoSource(inner, "side-by-side"|"top-bottom"), StereoVideoSource(left, right): stereo video
-record_session(root, tracker, video=None, duration_s=..., progress=...) -> Path
+record_session(root, tracker, video=None, duration_s=..., progress=...) -> RecordingSummary
+  (tracker=None: a camera alone; on_poll / on_video: taps on what is written)
+session_views.select_views(session, detect, cams=...) -> SessionViews: a session's usable calibration
+  views (view_rules: detected, still, distinct, spread); calibrate_session: the calibrations from them;
+  live_views.LiveViewCounter: the same rules on a live recording
 measure_alignment(session) -> AlignmentReport (per-stream rate/jitter, nearest-frame offsets)
 align_poses_to_frames(t_pose_s, T_pose, t_frame_s, max_gap_s=...) -> AlignedPoses
 export_session_seq_mha(session, path, cam=None)

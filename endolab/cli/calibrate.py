@@ -11,7 +11,9 @@ calibrations, ``O_IMG``; :mod:`.calibrate_oblique`, its computation in
 :mod:`endolab.experiments.oblique.procedure`). The computation is :mod:`endolab.acquire.calibrate` and its
 ``calibrate_*`` siblings; the file is written through :mod:`endolab.io.calibration_files` (the format
 from ``--out``'s suffix or ``--format``), atomically, and only after the calibration succeeded; the
-outputs are checked before any work, so a bad ``--out`` fails at once. The report
+outputs are checked before any work, so a bad ``--out`` fails at once. Each procedure also runs from
+a recorded session (``--session DIR``) or live (``endolab record``'s tracker and camera options: a
+session is recorded, kept, then calibrated from): :mod:`.calibrate_live`. The report
 (``--report x.html``: the page and ``x.png``; or ``--report x.png``) shows residuals per view, the
 coverage of the pose space, the Cramér-Rao bound of the achieved design and the flagged outliers.
 """
@@ -24,6 +26,7 @@ import sys
 import textwrap
 
 from ..errors import InputError
+from .calibrate_live import add_view_options, require_files, run_from_views, uses_views
 
 __all__ = ["add_calibrate_commands"]
 
@@ -176,6 +179,9 @@ def _write(args, run) -> None:
 def _camera(args) -> int:
     from ..acquire.calibrate import calibrate_camera_folder
 
+    if uses_views(args):
+        return run_from_views(args, "camera")
+    require_files(args, "--images", live="--video SRC")
     pattern = _pattern(args)
     _check_outputs(args)
     run = calibrate_camera_folder(
@@ -195,6 +201,10 @@ def _pivot(args) -> int:
 
     from ..acquire.calibrate import calibrate_pivot_poses, load_tool_poses
 
+    if uses_views(args) and args.session is None:  # live: record a session, then calibrate from it
+        return run_from_views(args, "pivot")
+    if args.poses is None and args.session is None:
+        require_files(args, "--poses", live="--url or --emulate")
     _check_outputs(args)
     poses = load_tool_poses(session=args.session, poses=args.poses, tool=args.tool, dev=args.dev)
     run = calibrate_pivot_poses(
@@ -214,6 +224,11 @@ def _hand_eye(args) -> int:
     from ..acquire.calibrate_images import calibrate_hand_eye_images
     from ..io.calibration_files import read_calibration
 
+    if uses_views(args):
+        return run_from_views(args, "hand-eye")
+    require_files(args, "--scope-poses")
+    if args.camera_poses is None and args.images is None:
+        require_files(args, "--camera-poses")  # (or --images)
     check_setup(args.setup, args.method, args.board_poses is not None)  # before any file is read
     opts = {
         "setup": args.setup,
@@ -264,6 +279,9 @@ def _board_poses(args):
 def _stereo(args) -> int:
     from ..acquire.calibrate_stereo import calibrate_stereo_images
 
+    if uses_views(args):
+        return run_from_views(args, "stereo")
+    require_files(args, "--left", live="--video SRC")
     pattern = _pattern(args)
     _check_outputs(args)
     run = calibrate_stereo_images(
@@ -283,6 +301,9 @@ def _invariant_point(args) -> int:
     from ..acquire.calibrate_points import calibrate_invariant_point
     from ..io.calibration_inputs import files_sha256, read_points
 
+    if uses_views(args):
+        return run_from_views(args, "invariant-point")
+    require_files(args, "--scope-poses", "--points")
     _check_outputs(args)
     scope = load_tool_poses(poses=args.scope_poses, tool=args.tool)
     points = read_points(args.points)
@@ -301,6 +322,9 @@ def _invariant_point(args) -> int:
 def _single_image(args) -> int:
     from ..acquire.calibrate_sic import calibrate_single_image_file
 
+    if uses_views(args):
+        return run_from_views(args, "single-image")
+    require_files(args, "--image", live="--video SRC")
     pattern = _pattern(args)
     _check_outputs(args)
     run = calibrate_single_image_file(args.image, pattern, models=args.model)
@@ -331,10 +355,11 @@ def _add_single_image(sub) -> None:
         epilog=_SIC_EXAMPLES,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    si.add_argument("--image", required=True, metavar="FILE", help="the image of the pattern")
+    si.add_argument("--image", metavar="FILE", help="the image of the pattern")
     _pattern_options(si, required=True)
     sic_model_option(si)
     _outputs(si)
+    add_view_options(si, "single-image")
     si.set_defaults(func=_single_image)
 
 
@@ -349,14 +374,15 @@ def _add_invariant_point(sub) -> None:
         epilog=_INVARIANT_EXAMPLES,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    ip.add_argument("--scope-poses", required=True, metavar="PATH", help="T_tracker_scope per frame")
+    ip.add_argument("--scope-poses", metavar="PATH", help="T_tracker_scope per frame")
     ip.add_argument("--tool", metavar="NAME", help="the scope's tool name in --scope-poses, if several")
-    ip.add_argument("--points", required=True, metavar="FILE", help="the dot in the camera per frame (mm)")
+    ip.add_argument("--points", metavar="FILE", help="the dot in the camera per frame (mm)")
     ip.add_argument("--loss", choices=LOSSES, default="linear", help="robust loss; not linear: drop outliers")
     ip.add_argument("--sigma-point-mm", type=float, help="point noise for the bound (default: residuals)")
     ip.add_argument("--sigma-trans-mm", type=float, default=0.0, help="tracker noise for the bound (0)")
     ip.add_argument("--sigma-rot-rad", type=float, default=0.0, help="tracker noise for the bound (0)")
     _outputs(ip)
+    add_view_options(ip, "invariant-point")
     ip.set_defaults(func=_invariant_point)
 
 
@@ -380,7 +406,7 @@ def _add_stereo(sub) -> None:
         epilog=_STEREO_EXAMPLES,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    st.add_argument("--left", required=True, metavar="DIR", help="left camera's images (or combined frames)")
+    st.add_argument("--left", metavar="DIR", help="left camera's images (or combined frames)")
     st.add_argument("--right", metavar="DIR", help="right camera's images, paired by sorted name")
     st.add_argument("--split", choices=SPLITS, help="--left holds combined frames split this way")
     _pattern_options(st, required=True)
@@ -388,6 +414,7 @@ def _add_stereo(sub) -> None:
         "--n-dist", type=int, choices=(0, 4, 5, 8), default=5, help="distortion coefficients per camera (5)"
     )
     _outputs(st)
+    add_view_options(st, "stereo")
     st.set_defaults(func=_stereo)
 
 
@@ -417,13 +444,13 @@ def _add_hand_eye(sub) -> None:
     he.add_argument(
         "--setup", choices=HAND_EYE_SETUPS, default="moving-scope", help="what moved (moving-scope: AX = XB)"
     )
-    he.add_argument("--scope-poses", required=True, metavar="PATH", help="T_tracker_scope per view")
+    he.add_argument("--scope-poses", metavar="PATH", help="T_tracker_scope per view")
     he.add_argument("--tool", metavar="NAME", help="the scope's tool name in --scope-poses, if several")
     he.add_argument(
         "--board-poses", metavar="PATH", help="tracked-board, moving-board: T_tracker_gridmarker per view"
     )
     he.add_argument("--board-tool", metavar="NAME", help="the board's tool name in --board-poses, if several")
-    views = he.add_mutually_exclusive_group(required=True)
+    views = he.add_mutually_exclusive_group()
     views.add_argument("--camera-poses", metavar="PATH", help="T_cam_grid per view, same order")
     views.add_argument("--images", metavar="DIR", help="or: the scope's image per view (sorted by name)")
     he.add_argument("--camera", metavar="FILE", help="--images: the camera's calibration file")
@@ -443,6 +470,7 @@ def _add_hand_eye(sub) -> None:
     he.add_argument("--still-tol-mm", type=float, metavar="MM", help="how far the still body may move")
     he.add_argument("--still-tol-deg", type=float, metavar="DEG", help="how far the still body may turn")
     _outputs(he)
+    add_view_options(he, "hand-eye")
     he.set_defaults(func=_hand_eye)
 
 
@@ -466,7 +494,7 @@ def _add_camera(sub) -> None:
         epilog=_CAMERA_EXAMPLES,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    cam.add_argument("--images", required=True, metavar="DIR", help="folder of the calibration images")
+    cam.add_argument("--images", metavar="DIR", help="folder of the calibration images")
     kind = cam.add_mutually_exclusive_group(required=True)
     kind.add_argument("--chessboard", metavar="COLSxROWS", help="chessboard of COLS x ROWS inner corners")
     kind.add_argument("--charuco", metavar="SXxSY", help="ChArUco board of SX x SY squares")
@@ -481,6 +509,7 @@ def _add_camera(sub) -> None:
     cam.add_argument("--fix-aspect-ratio", action="store_true", help="fx = fy")
     cam.add_argument("--fix-principal-point", action="store_true", help="principal point at the image centre")
     _outputs(cam)
+    add_view_options(cam, "camera")
     cam.set_defaults(func=_camera)
 
 
@@ -494,7 +523,7 @@ def _add_pivot(sub) -> None:
         epilog=_PIVOT_EXAMPLES,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    src = piv.add_mutually_exclusive_group(required=True)
+    src = piv.add_mutually_exclusive_group()
     src.add_argument("--session", metavar="DIR", help="a session recorded by 'endolab record'")
     src.add_argument("--poses", metavar="FILE", help="NDI-style .csv, PLUS .seq.mha or a folder of 4x4 files")
     piv.add_argument("--tool", metavar="NAME", help="the tool (needed when several were tracked)")
@@ -508,6 +537,7 @@ def _add_pivot(sub) -> None:
         "--sigma-rot-rad", type=float, default=0.005, help="tracker noise for the bound (0.005 rad)"
     )
     _outputs(piv)
+    add_view_options(piv, "pivot")
     piv.set_defaults(func=_pivot)
 
 

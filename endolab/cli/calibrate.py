@@ -548,10 +548,12 @@ def add_calibrate_commands(sub) -> None:
     cal = sub.add_parser(
         "calibrate",
         help="calibrate a camera or a tracked tool; write a calibration file and a report",
-        description="Calibrate from recorded data. Each procedure writes a calibration file (format from "
+        description="Calibrate from a folder of images or pose files, a session recorded by 'endolab "
+        "record', or live (an NDI tracker by --url or the emulator, and a camera by --video: the session "
+        "is recorded, kept, and calibrated from). Each procedure writes a calibration file (format from "
         "the suffix) and, with --report, a PNG/HTML report: residuals per view, coverage, the Cramer-Rao "
         "bound of the achieved design, outliers.",
-        epilog="Procedures: camera, pivot, hand-eye (from pose files or images), stereo, invariant-point "
+        epilog="Procedures: camera, pivot, hand-eye (moving the scope or a tracked board), stereo, invariant-point "
         "(paper 002's hand-eye from a fixed dot), single-image (paper 000's SIC), oblique (paper 000's "
         "oblique-scope calibration, from a recorded session, the emulator or a live tracker and camera). "
         "Run 'endolab calibrate PROCEDURE --help' for its options and examples.",

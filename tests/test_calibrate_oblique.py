@@ -304,6 +304,8 @@ class _Frames:
         poses = {ob.TOOLS[s]: getattr(o, f"T_tracker_{s}") for s in ob.sources.SENSORS}
         return type("Frame", (), {"pose": staticmethod(poses.__getitem__)})()
 
+    poll_latest = poll  # a polled device: its next answer is the pose now
+
 
 def test_live_prompts_take_pose_2_again_until_it_is_within_tolerance(session, tmp_path):
     from endolab.acquire import CaptureVideoSource

@@ -285,6 +285,8 @@ class _PacedTracker:
         self.polls.append(time.monotonic())
         return type("Frame", (), {"pose": staticmethod(lambda name: np.eye(4))})()
 
+    poll_latest = poll
+
 
 def test_paper_000_camera_source_paces_a_real_trackers_sweep_and_waits_for_each_trigger(tmp_path):
     from endolab.experiments.oblique import CameraSource

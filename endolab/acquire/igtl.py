@@ -156,6 +156,9 @@ class IgtlTrackerSource(_OnLink, TrackerSource):
         the next tracked frame's first message, so this only bounds the wait at a pause of the stream.
     timeout_s : float
         :meth:`poll` raises :class:`~endolab.errors.DeviceError` when no message comes for this long (s).
+    names_option : str
+        How the caller spells ``names`` in the message of that error (``"--igtl-name"`` on the command
+        line).
     **client_options
         Passed to :class:`~endolab.io.igtl.IgtlClient` (``check_crc``, ``clock_window_s`` ...).
     """
@@ -168,10 +171,12 @@ class IgtlTrackerSource(_OnLink, TrackerSource):
         dev: str = "igtl0",
         group_timeout_s: float = 0.05,
         timeout_s: float = 5.0,
+        names_option: str = "names=",
         _link: _Link | None = None,
         **client_options,
     ):
         self.names = _check_names(PLUS_NAMES if names is None else names)
+        self.names_option = names_option
         self.dev, self.group_timeout_s, self.timeout_s = dev, float(group_timeout_s), float(timeout_s)
         self.link = _link or _Link(host_port, client_options)
         self.client: IgtlClient | None = None
@@ -232,8 +237,30 @@ class IgtlTrackerSource(_OnLink, TrackerSource):
         sent = self.client.devices("TRANSFORM") + self.client.devices("POSITION")
         what = f"no TRANSFORM or POSITION of {sorted(self.names)} from {self.link.address}"
         return f"{what} for {self.timeout_s:g} s; " + (
-            f"it sends {sent}: map those in names=" if sent else "it sends no transform at all"
+            f"it sends {sent}: map those in {self.names_option}" if sent else "it sends no transform at all"
         )
+
+    def poll_latest(self) -> TrackerFrame:
+        """The newest tracked frame, for a capture on demand: a push stream queues every frame, so the
+        frames queued since the last call are read and dropped; blocks for the next when none is queued.
+
+        Raises
+        ------
+        DeviceError, EndOfStream
+            As :meth:`poll` (EndOfStream only when no frame was queued).
+        """
+        frame = self.poll()
+        while self._pending is not None or not self._q.empty():
+            try:
+                frame = self.poll()
+            except EndOfStream:
+                break
+        return frame
+
+    def video_source(self, device: str = PLUS_IMAGE, *, cam: str = "cam0", timeout_s: float = 5.0):
+        """An :class:`IgtlVideoSource` of IMAGE ``device`` on this source's connection (one connection for
+        both, as PlusServer sends them; made before :meth:`start` so that it misses no image)."""
+        return IgtlVideoSource(self.link.address, device, cam=cam, timeout_s=timeout_s, _link=self.link)
 
     def _add(self, s) -> TrackerFrame | None:
         if s.device not in self.names:
@@ -411,6 +438,19 @@ class IgtlVideoSource(_OnLink, VideoSource):
             self._n += 1
             return VideoFrame(self.cam, self._n - 1, image, t_grab, raw.t_rx_ns)
 
+    def read_latest(self) -> VideoFrame:
+        """The newest queued image (the older ones are dropped, counted in ``VideoFrame.index``); blocks
+        for the next when none is queued."""
+        if self.client is None:
+            raise InputError("the video source is not started; use it in a 'with' block or call start()")
+        while self._q.qsize() > 1:
+            raw = self._q.get_nowait()
+            if raw is END:
+                self._q.put(END)
+                break
+            self._n += 1
+        return self.read()
+
     def describe(self) -> dict:
         return {
             "kind": "video",
@@ -442,14 +482,15 @@ def igtl_sources(
     cam, dev : str
         Camera and tracker names in the session.
     **client_options
-        Passed to :class:`~endolab.io.igtl.IgtlClient` and, for ``group_timeout_s`` / ``timeout_s``, to
-        the tracker source.
+        Passed to :class:`~endolab.io.igtl.IgtlClient` and, for ``group_timeout_s`` / ``timeout_s`` /
+        ``names_option``, to the tracker source.
 
     Returns
     -------
     (IgtlTrackerSource, IgtlVideoSource or None)
     """
-    trk_options = {k: client_options.pop(k) for k in ("group_timeout_s", "timeout_s") if k in client_options}
+    trk_keys = ("group_timeout_s", "timeout_s", "names_option")
+    trk_options = {k: client_options.pop(k) for k in trk_keys if k in client_options}
     link = _Link(host_port, client_options)
     tracker = IgtlTrackerSource(host_port, names, dev=dev, _link=link, **trk_options)
     video = None if image is None else IgtlVideoSource(host_port, image, cam=cam, _link=link)

@@ -35,6 +35,7 @@ from ..errors import DataError, InputError
 from ..io.seqfile import PlusSequence, read_plus_sequence, split_transform_name, write_plus_sequence
 from ..io.session import Recorder, Session
 from ..io.tracking import TOOL_STATES, EndOfStream, TrackerFrame, poses_from_quaternions
+from .record import RecordingSummary
 from .sources import TrackerSource
 from .video import VideoFrame, VideoSource
 
@@ -45,6 +46,8 @@ __all__ = [
     "PlusFileVideoSource",
     "export_session_plus",
     "session_from_plus_file",
+    "plus_file_sources",
+    "record_plus_sources",
 ]
 
 #: endolab tool state of each PLUS status not listed: MISSING.
@@ -397,20 +400,66 @@ def session_from_plus_file(
     pathlib.Path
         The session folder.
     """
+    tracker, video = plus_file_sources(path, names, dev=dev, cam=cam)
+    return record_plus_sources(root, tracker, video, session_id=session_id, jpeg_quality=jpeg_quality).path
+
+
+def plus_file_sources(path, names=None, *, dev: str = "ndi0", cam: str = "cam0", video: bool = True):
+    """The tracker and video sources of a PLUS file: ``(PlusFileTrackerSource or None,
+    PlusFileVideoSource or None)``, None for what the file does not hold (``video=False``: no video).
+
+    Raises
+    ------
+    InputError
+        The file holds neither transforms nor images (or, with ``video=False``, no transforms).
+    """
     seq = read_plus_sequence(path, images=False)
     tracker = PlusFileTrackerSource(path, names, dev=dev) if seq.transforms else None
-    video = PlusFileVideoSource(path, cam=cam) if seq.image_ok.any() else None
-    if tracker is None and video is None:
-        raise InputError(f"{path} has neither transforms nor images: nothing to record")
+    camera = PlusFileVideoSource(path, cam=cam) if video and seq.image_ok.any() else None
+    if tracker is None and camera is None:
+        held = "neither transforms nor images" if video else "no transforms"
+        raise InputError(f"{path} has {held}: nothing to record")
+    return tracker, camera
+
+
+def record_plus_sources(root, tracker, video, *, session_id: str | None = None, jpeg_quality: int = 95):
+    """Record every frame of a PLUS file's sources (:func:`plus_file_sources`) into a new session: the
+    tracker frames, then the video frames (each view of a split source as its camera), in file order.
+
+    Unlike :func:`~endolab.acquire.record.record_session`, which records live streams side by side
+    until one ends, this reads both to their ends, as fast as they go.
+
+    Returns
+    -------
+    RecordingSummary
+        ``stopped_by`` ``"end_of_source"``.
+    """
+    t0 = time.monotonic()
+    n_polls = n_video = n_dup = 0
     with Recorder(root, session_id=session_id, jpeg_quality=jpeg_quality) as rec:
         if tracker is not None:
             with tracker:
-                rec.add_tracker(dev, **tracker.describe())
+                rec.add_tracker(tracker.dev, **tracker.describe())
                 for f in tracker:
                     rec.write_frame(f)
+                    n_polls += 1
+                    n_dup += int(f.dup.all()) if len(f) else 0
         if video is not None:
             with video:
-                rec.add_camera(cam, **video.describe())
-                for v in video:
-                    rec.write_video_frame(cam, v.image, t_grab_ns=v.t_grab_ns, t_retrieve_ns=v.t_retrieve_ns)
-    return rec.path
+                for c in video.cams:
+                    rec.add_camera(c, **video.describe_cam(c))
+                for views in _all_views(video):
+                    for v in views:
+                        t = {"t_grab_ns": v.t_grab_ns, "t_retrieve_ns": v.t_retrieve_ns}
+                        rec.write_video_frame(v.cam, v.image, **t)
+                    n_video += 1
+    return RecordingSummary(rec.path, n_polls, n_video, time.monotonic() - t0, n_dup, "end_of_source")
+
+
+def _all_views(video):
+    """Every :meth:`~endolab.acquire.VideoSource.read_views` of a finite source, to its end."""
+    while True:
+        try:
+            yield video.read_views()
+        except EndOfStream:
+            return

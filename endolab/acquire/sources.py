@@ -43,6 +43,11 @@ class TrackerSource(Stream, ABC):
     def poll(self) -> TrackerFrame:
         """The next frame; :class:`~endolab.io.tracking.EndOfStream` when a finite source ends."""
 
+    def poll_latest(self) -> TrackerFrame:
+        """The pose now, for a capture on demand; default :meth:`poll` (a polled device answers with its
+        current frame). A push stream (OpenIGTLink) drops the frames queued since the last call."""
+        return self.poll()
+
     def stop(self) -> None:
         """Stop and release the device (idempotent)."""
         return None

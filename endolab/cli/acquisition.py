@@ -7,6 +7,14 @@ import sys
 
 from ..errors import InputError
 from ..io.video import BACKENDS
+from .acquisition_plus import (
+    add_plus_tracker_options,
+    add_plus_video_options,
+    check_file_limits,
+    plus_tracker,
+    plus_video,
+    replays_a_file,
+)
 
 __all__ = [
     "add_acquisition_commands",
@@ -17,6 +25,7 @@ __all__ = [
     "tool_specs",
     "tracker_source",
     "capture_source",
+    "live_source_given",
     "start_camera",
     "record_from_args",
     "stop_on_signals",
@@ -90,7 +99,9 @@ def progress_line(p: dict) -> None:
 
 def add_tracker_options(p, *, tool: bool = True) -> None:
     """The tracker options of ``endolab record`` (and of ``calibrate``'s live form): ``--url``, ``--tool``
-    (unless ``tool`` is False: the parser has its own), ``--baud``, ``--emulate``, ``--scenario``."""
+    (unless ``tool`` is False: the parser has its own), ``--baud``, ``--emulate``, ``--scenario``, and
+    the PLUS sources ``--igtl``, ``--igtl-name``, ``--igtl-timeout``, ``--plus-file``
+    (:mod:`.acquisition_plus`)."""
     p.add_argument("--url", help="tracker: serial port or socket://host:8765")
     if tool:
         p.add_argument(
@@ -101,6 +112,7 @@ def add_tracker_options(p, *, tool: bool = True) -> None:
         "--emulate", metavar="DEVICE", help="record from the emulator (aurora, spectra, vicra, vega)"
     )
     p.add_argument("--scenario", help="emulator scenario file")
+    add_plus_tracker_options(p, positive_float)
 
 
 def add_camera_options(p, fps_help: str = "camera frame rate to request (Hz)") -> None:
@@ -124,9 +136,10 @@ def add_camera_options(p, fps_help: str = "camera frame rate to request (Hz)") -
 
 def add_video_options(p, *, layout: str | None = "--stereo", fps_help: str | None = None) -> None:
     """The camera options of ``endolab record`` (and of ``calibrate``'s live form): ``--video``,
-    ``--video-right``, the one-device stereo split (option ``layout``; None: the parser has its own) and
-    :func:`add_camera_options`."""
+    ``--video-right``, ``--igtl-image``, the one-device stereo split (option ``layout``; None: the parser
+    has its own) and :func:`add_camera_options`."""
     p.add_argument("--video", metavar="SRC", help="camera: device index, file or URL")
+    add_plus_video_options(p)
     p.add_argument(
         "--video-right", metavar="SRC", help="stereo from two devices: the right camera (--video is the left)"
     )
@@ -164,8 +177,18 @@ def capture_options(args) -> dict:
     }
 
 
+def _trackers_given(args) -> list[str]:
+    options = ("url", "emulate", "igtl", "plus_file")
+    return [f"--{k.replace('_', '-')}" for k in options if getattr(args, k, None)]
+
+
+def live_source_given(args) -> bool:
+    """True when a tracker or a camera to record from is given (calibrate's live form)."""
+    return bool(_trackers_given(args) or getattr(args, "video", None) or getattr(args, "igtl_image", None))
+
+
 def tracker_source(args, tools=(), *, names_select: bool = False):
-    """The tracker of ``--url`` or ``--emulate``, or None if neither is given.
+    """The tracker of ``--url``, ``--emulate``, ``--igtl`` or ``--plus-file``, or None if none is given.
 
     Parameters
     ----------
@@ -180,6 +203,12 @@ def tracker_source(args, tools=(), *, names_select: bool = False):
     from ..acquire import EmulatedTrackerSource, LiveTrackerSource
 
     tools = [t for t in tools or () if t]
+    given = _trackers_given(args)
+    if len(given) > 1:
+        got = " and ".join(given)
+        raise InputError(f"give one tracker: --url, --emulate, --igtl or --plus-file; got {got}")
+    if args.igtl or args.plus_file or getattr(args, "igtl_name", None):
+        return plus_tracker(args, tools, names_select=names_select)
     if args.emulate:
         if any("=" in t for t in tools) or (tools and not names_select):
             raise InputError(
@@ -192,11 +221,15 @@ def tracker_source(args, tools=(), *, names_select: bool = False):
     return LiveTrackerSource(args.url, tool_specs(tools), baud=args.baud)
 
 
-def capture_source(args, layout: str | None):
+def capture_source(args, layout: str | None, tracker=None):
     """The camera of ``--video``: one device, split in software by ``layout``, or two (``--video-right``);
-    None without ``--video``."""
+    or the images of ``--igtl-image`` (on ``tracker``'s connection) or of ``--plus-file``; None without
+    any of them."""
     from ..acquire import CaptureVideoSource, SplitVideoSource, StereoVideoSource
 
+    plus = plus_video(args, layout, tracker)
+    if plus is not None or getattr(args, "plus_file", None):
+        return plus
     if args.video is None:
         if args.video_right is not None:
             raise InputError("--video-right is the right camera of a pair: give the left one with --video")
@@ -224,6 +257,7 @@ def start_camera(video, args) -> None:
         video.start()
     except DeviceError as exc:
         which = "--video/--video-right" if args.video_right is not None else "--video"
+        which = "--igtl" if getattr(args, "igtl_image", None) else which
         raise DeviceError(f"{which}: {exc}") from None
 
 
@@ -231,16 +265,26 @@ def record_from_args(args, root, tracker, video, *, note=lambda summary: "", **o
     """Open the camera first (a wrong ``--video`` fails at once), record for ``--duration`` (progress on
     stderr unless ``--quiet``), and print the session's line; returns the ``RecordingSummary``.
 
-    ``options`` go to :func:`endolab.acquire.record_session`; ``note(summary)`` ends the line.
+    ``options`` go to :func:`endolab.acquire.record_session`; ``note(summary)`` ends the line. A PLUS
+    file's sources (``--plus-file``) are recorded whole instead
+    (:func:`endolab.acquire.plus_files.record_plus_sources`). With a publisher (``calibrate --publish``)
+    each tracked tool's pose is published as it is recorded (:func:`.publish.live_poses`).
     """
     from ..acquire import record_session
+    from ..acquire.plus_files import record_plus_sources
+    from .publish import live_poses
 
-    if video is not None:
-        start_camera(video, args)
-    progress = None if args.quiet else progress_line
-    summary = record_session(root, tracker, video, duration_s=args.duration, progress=progress, **options)
-    if progress is not None:
-        sys.stderr.write("\n")
+    if replays_a_file(tracker, video):
+        check_file_limits(args)
+        summary = record_plus_sources(root, tracker, video, session_id=options.get("session_id"))
+    else:
+        if video is not None:
+            start_camera(video, args)
+        progress = None if args.quiet else progress_line
+        options["on_poll"] = live_poses(args, options.get("on_poll"))
+        summary = record_session(root, tracker, video, duration_s=args.duration, progress=progress, **options)
+        if progress is not None:
+            sys.stderr.write("\n")
     sys.stdout.write(
         f"session {summary.path}: {summary.n_polls} polls, {summary.n_video_frames} video frames, "
         f"{summary.duration_s:.1f} s, stopped by {summary.stopped_by}{note(summary)}\n"
@@ -266,9 +310,12 @@ def _record(args) -> int:
     stop_on_signals()
 
     tracker = tracker_source(args, args.tool)
-    if tracker is None:
-        raise InputError("record needs --url URL (a serial port or socket://host:8765) or --emulate DEVICE")
-    video = capture_source(args, args.stereo)
+    video = capture_source(args, args.stereo, tracker)
+    if tracker is None and not (args.plus_file and video is not None):
+        raise InputError(
+            "record needs --url URL (a serial port or socket://host:8765), --emulate DEVICE, "
+            "--igtl HOST:PORT or --plus-file FILE"
+        )
     if video is None and args.simulate_video:
         video = SimulatedVideoSource(fps=args.fps or 30.0)
     stop = None if (args.duration or args.polls) else __import__("threading").Event()
@@ -276,15 +323,15 @@ def _record(args) -> int:
     if args.wire:
         sys.stdout.write(f"wire transcript {summary.path / 'tracker' / 'ndi0.wire.jsonl'}\n")
     if video is not None and summary.n_video_frames:
-        _alignment(summary.path)
+        _alignment(summary.path, tracker.dev if tracker is not None else "ndi0")
     return 0
 
 
-def _alignment(session) -> None:
+def _alignment(session, dev: str = "ndi0") -> None:
     """Print the timestamp alignment of a session's cameras and tracker (``measure_alignment``)."""
     from ..acquire import measure_alignment
 
-    for line in measure_alignment(session).lines():
+    for line in measure_alignment(session, dev=dev).lines():
         sys.stdout.write(f"timing {line}\n")
 
 

@@ -26,7 +26,9 @@ import sys
 import textwrap
 
 from ..errors import InputError
+from .acquisition import positive_float
 from .calibrate_live import add_view_options, require_files, run_from_views, uses_views
+from .publish import add_publish_options, publish_record, publishing
 
 __all__ = ["add_calibrate_commands"]
 
@@ -174,6 +176,7 @@ def _write(args, run) -> None:
         )
     lines = [f"{k}: {v}" for k, v in run.report.summary]
     sys.stdout.write("".join(f"{line}\n" for line in lines) + "".join(f"wrote {p}\n" for p in written))
+    publish_record(args, run.record)  # --publish / --publish-port: to 3D Slicer, once the file is written
 
 
 def _camera(args) -> int:
@@ -483,6 +486,7 @@ def _outputs(p) -> None:
     p.add_argument("--format", choices=FORMATS, help="format of --out (default: from its suffix)")
     p.add_argument("--report", metavar="FILE", help="report: x.html (with x.png beside it) or x.png")
     p.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+    add_publish_options(p, positive_float)
 
 
 def _add_camera(sub) -> None:
@@ -567,3 +571,5 @@ def add_calibrate_commands(sub) -> None:
     _add_invariant_point(procs)
     _add_single_image(procs)
     add_oblique(procs)
+    for proc in procs.choices.values():  # --publish: the connection spans the whole command
+        proc.set_defaults(func=publishing(proc.get_default("func")))

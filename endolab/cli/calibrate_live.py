@@ -24,7 +24,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import EndolabError, InputError
-from .acquisition import add_tracker_options, add_video_options, positive_float, positive_int
+from .acquisition import (
+    add_tracker_options,
+    add_video_options,
+    live_source_given,
+    positive_float,
+    positive_int,
+)
 
 __all__ = ["add_view_options", "uses_views", "run_from_views", "require_files"]
 
@@ -154,7 +160,7 @@ def add_view_options(p, procedure: str) -> None:
 
 
 def _is_live(args) -> bool:
-    return bool(args.url or args.emulate or getattr(args, "video", None))
+    return live_source_given(args)
 
 
 def uses_views(args) -> bool:
@@ -336,14 +342,14 @@ def _record(args, procedure: str, inputs: dict) -> tuple[Path, str | None]:
 
     spec = _PROCEDURES[procedure]
     tracker = tracker_source(args, [args.tool] if args.tool else [], names_select=True)
-    video = capture_source(args, args.split) if spec.video else None
+    video = capture_source(args, args.split, tracker) if spec.video else None
     if spec.tracked and tracker is None:
         raise InputError(
             f"calibrate {procedure} live needs the tracker: --url URL (and --tool NAME=ROM for a passive "
-            "tool) or --emulate DEVICE"
+            "tool), --igtl HOST:PORT, --plus-file FILE or --emulate DEVICE"
         )
     if spec.video and video is None:
-        raise InputError(f"calibrate {procedure} live needs the camera: --video SRC")
+        raise InputError(f"calibrate {procedure} live needs the camera: --video SRC (or --igtl-image DEVICE)")
     if spec.stereo and len(video.cams) != 2:
         raise InputError(
             f"calibrate {procedure} needs both cameras: --video-right SRC, or --split LAYOUT for one device"

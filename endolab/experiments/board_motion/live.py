@@ -361,7 +361,7 @@ class LiveAcquisition:
         t_press_ns = time.monotonic_ns()
         tracked = step.kind != "camera"
         if tracked and frame is None:
-            frame = self.tracker.poll()
+            frame = self.tracker.poll_latest()
             self._record_poll(frame)
         view = self.camera.read_latest()
         gray = self._checked_gray(view.image)

@@ -75,7 +75,7 @@ class CameraSource:
             same = [j for j, p in enumerate(self.polls) if p[1] == kind]
             n = same.index(i) + 1
             self.trigger(f"{label} ({kind} {n} of {len(same)}): set the scope, then go on")
-        return self.tracker.poll()
+        return self.tracker.poll_latest()  # a push stream (OpenIGTLink) queues: the pose now
 
     def observations(self):
         """One :class:`~.sources.Observation` per planned poll, in order (a generator)."""
@@ -83,7 +83,7 @@ class CameraSource:
             t0, paced = time.monotonic(), getattr(self.tracker, "poll_at", None) is None
             for i, (t_s, kind, label) in enumerate(self.polls):
                 frame = self._frame(i, t0)
-                img = _gray(self.camera.read().image) if kind == "still" else None
+                img = _gray(self.camera.read_latest().image) if kind == "still" else None
                 yield Observation(
                     kind,
                     label,

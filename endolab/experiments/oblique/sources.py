@@ -415,17 +415,18 @@ class LiveSource:
             t0 = time.monotonic()
             for k in range(int(round(self.sweep_s * self.rate_hz))):
                 time.sleep(max(0.0, t0 + k / self.rate_hz - time.monotonic()))
-                yield Observation("sweep", "sweep", time.monotonic() - t0, *self._poses(self.tracker.poll()))
+                poses = self._poses(self.tracker.poll_latest())  # a push stream queues: the pose now
+                yield Observation("sweep", "sweep", time.monotonic() - t0, *poses)
             for label, trigger in self.triggers:
                 trigger()
-                img = self.video.read().image
+                img = self.video.read_latest().image
                 gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
                 kind = "pose" if label == "adjust" else "still"
                 yield Observation(
                     kind,
                     label,
                     time.monotonic() - t0,
-                    *self._poses(self.tracker.poll()),
+                    *self._poses(self.tracker.poll_latest()),
                     gray if kind == "still" else None,
                 )
 

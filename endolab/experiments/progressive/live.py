@@ -60,7 +60,7 @@ def _poll(tracker, kind: str, i: int, t_s: float, trigger):
         return poll_at(t_s)
     if trigger is not None:
         trigger(kind, i)
-    return tracker.poll()
+    return tracker.poll_latest()
 
 
 def camera_acquisition(

@@ -19,11 +19,8 @@ import socket
 import threading
 import time
 
-import numpy as np
-import pyigtl
-
-from ... import se3
 from ...errors import DeviceError, InputError
+from .publish import Publisher
 from .wire import (
     DEFAULT_PORT,
     HEADER_SIZE,
@@ -65,8 +62,9 @@ def _recv_exact(sock: socket.socket, n: int, stop: threading.Event) -> bytes | N
     return bytes(out)
 
 
-class IgtlServer:
-    """An OpenIGTLink server.
+class IgtlServer(Publisher):
+    """An OpenIGTLink server; a :class:`~endolab.io.igtl.publish.Publisher` (``send_transform``,
+    ``send_image``, ``send_transforms``) to every connected client.
 
     Parameters
     ----------
@@ -218,39 +216,6 @@ class IgtlServer:
             self._send_to(c, packed[v])
         return t_send
 
-    def send_transform(
-        self, name: str, T, *, status: str = "OK", timestamp_s: float | None = None, message_id: int = 0
-    ) -> int | None:
-        """Send ``T`` (4, 4), e.g. ``T_tracker_cam`` (mm), as a TRANSFORM named ``name`` (at most 20 bytes).
-
-        ``status`` other than ``"OK"`` sends the identity with PlusServer's invalid-transform metadata.
-        """
-        if status == "OK":
-            T = se3.check_T(T, name)
-        else:
-            T = np.eye(4)
-        msg = pyigtl.TransformMessage(T, timestamp=_now(timestamp_s), device_name=name)
-        meta = {"TransformStatus": status, "TransformValid": "1" if status == "OK" else "0"}
-        return self.send_message(msg, metadata=meta, message_id=message_id)
-
-    def send_image(
-        self, name: str, image, *, bgr: bool = True, timestamp_s: float | None = None, message_id: int = 0
-    ) -> int | None:
-        """Send an 8-bit image (H, W) grey or (H, W, 3) colour as an IMAGE named ``name``.
-
-        A colour image is BGR (OpenCV's order) unless ``bgr=False``; it is sent as RGB, the order of
-        OpenIGTLink's 3-component images (PlusServer, Slicer). Pixel spacing 1 mm, identity position.
-        """
-        a = np.asarray(image)
-        if a.dtype != np.uint8 or not (a.ndim == 2 or (a.ndim == 3 and a.shape[2] == 3)):
-            raise InputError(f"image must be (H, W) or (H, W, 3) uint8; got {a.dtype} {a.shape}")
-        if a.ndim == 3 and bgr:
-            a = a[..., ::-1]
-        msg = pyigtl.ImageMessage(
-            np.ascontiguousarray(a[None]), timestamp=_now(timestamp_s), device_name=name
-        )
-        return self.send_message(msg, message_id=message_id)
-
     def send_status(self, code: int = STATUS_OK, *, name: str = "", text: str = "", device: str = "") -> None:
         """Send a STATUS message (code 1: OK; 19: exiting)."""
         self.send_message(StatusMessage(code, 0, name, text, timestamp=time.time(), device_name=device))
@@ -321,7 +286,3 @@ class IgtlServer:
     def _close_client(c: _Client) -> None:
         c.alive = False
         close_socket(c.sock)
-
-
-def _now(timestamp_s: float | None) -> float:
-    return time.time() if timestamp_s is None else float(timestamp_s)

@@ -1,0 +1,141 @@
+"""``endolab record`` and ``endolab calibrate`` from PLUS sources: ``--igtl HOST:PORT`` against the
+PlusServer stand-in (``PlusPeer``, 127.0.0.1, a free port, stopping by itself) and ``--plus-file``.
+
+The truth is the sender's: the peer's poses sampled at each tracked frame's time ``(message ID - 1) /
+rate`` (float32 on the wire), a pivot motion whose tip and pivot point are known, the pixels it sent.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from endolab import se3
+from endolab.acquire import video as acquire_video
+from endolab.cli import main
+from endolab.cli.failures import EXIT
+from endolab.io.calibration_files import read_calibration
+from endolab.io.igtl import PlusPeer
+from endolab.io.seqfile import write_plus_sequence
+from endolab.io.session import Session
+from endolab.sim.motions import Trajectory
+from tests.helpers.cli import one_error_line
+
+TIP = np.array([5.0, -3.0, 150.0])  # T_tool_tip's translation (mm)
+PIVOT = np.array([20.0, 10.0, -300.0])  # the pivot point in the tracker frame (mm)
+
+
+def pivot_pose(t_s: float) -> np.ndarray:
+    """The pointer turning about its tip, held at PIVOT: ``T_tracker_pointer @ TIP = PIVOT``."""
+    R = se3.exp_so3([0.5 * np.sin(2.0 * t_s), 0.5 * np.cos(1.3 * t_s), 0.3 * np.sin(t_s)])
+    return se3.from_R_t(R, PIVOT - R @ TIP)
+
+
+def _session(root) -> Session:
+    (path,) = [p for p in root.iterdir() if p.is_dir()]
+    return Session(path)
+
+
+def test_record_igtl_writes_the_mapped_tools_and_the_image_stream(tmp_path, rng, tol, capsys):
+    rate = 50.0
+    poses = {
+        "ProbeToReference": Trajectory([0.0, 3.0], se3.random_T(rng, 2, max_trans_mm=300)),
+        "StylusToReference": Trajectory.static(se3.random_T(rng, max_trans_mm=300)),
+    }
+    frames = [acquire_video.test_pattern(k / 20.0, 64, 48) for k in range(60)]
+    peer = PlusPeer(poses, rate_hz=rate, image=lambda t: frames[int(round(t * 20))], fps=20.0, duration_s=3.0)
+    argv = [
+        "record",
+        "--out",
+        str(tmp_path),
+        "--igtl",
+        peer.start().address,
+        "--igtl-image",
+        "Image_Reference",
+    ]
+    argv += ["--igtl-name", "ProbeToReference=scope", "--igtl-name", "StylusToReference=stylus"]
+    try:
+        assert main([*argv, "--duration", "1", "--quiet"]) == 0, capsys.readouterr().err
+    finally:
+        peer.stop()
+    s = _session(tmp_path)
+    assert s.trackers == ["igtl0"] and s.cameras == ["cam0"]
+    assert s.manifest["devices"]["igtl0"]["names"] == {
+        "ProbeToReference": "scope",
+        "StylusToReference": "stylus",
+    }
+    for plus, tool in (("ProbeToReference", "scope"), ("StylusToReference", "stylus")):
+        _, T, state, frame = s.track(tool, "igtl0")
+        assert len(frame) >= 30 and (state == "OK").all() and (np.diff(frame) == 1).all()
+        for k in range(0, len(frame), 7):
+            truth = poses[plus].at((frame[k] - 1) / rate)
+            assert se3.trans_err_mm(T[k], truth) < tol.bx_trans_mm
+            assert se3.rot_err_deg(T[k], truth) < tol.bx_rot_deg
+    index = s.video_index("cam0")
+    assert len(index) >= 10
+    got = s.read_image("cam0", index[0]).astype(float)
+    assert np.abs(got - frames[index[0].i][..., ::-1]).mean() < 10  # BGR, JPEG's loss only
+
+
+def test_calibrate_pivot_over_igtl_recovers_the_tip(tmp_path, capsys):
+    peer = PlusPeer({"StylusToReference": pivot_pose}, rate_hz=50.0, duration_s=4.0).start()
+    out = tmp_path / "tip.json"
+    argv = ["calibrate", "pivot", "--igtl", peer.address, "--igtl-name", "StylusToReference=pointer"]
+    try:
+        assert main([*argv, "--duration", "1.5", "--out", str(out), "--quiet"]) == 0, capsys.readouterr().err
+    finally:
+        peer.stop()
+    assert "stopped by limit (kept)" in capsys.readouterr().out
+    rec = read_calibration(out)
+    assert np.linalg.norm(rec.transforms["T_tool_tip"][:3, 3] - TIP) < 0.01  # float32 poses, no noise
+    assert np.linalg.norm(rec.transforms["T_tracker_pivot"][:3, 3] - PIVOT) < 0.01
+
+
+def _pivot_file(path, n: int = 80):
+    t = np.linspace(0.0, 4.0, n)
+    T = np.stack([pivot_pose(s) for s in t])
+    return write_plus_sequence(path, t_s=t + 1000.0, transforms={"StylusToReference": T})
+
+
+def test_calibrate_pivot_from_a_plus_file_recovers_the_tip(tmp_path, tol, capsys):
+    path = _pivot_file(tmp_path / "pivot.seq.nrrd")
+    out = tmp_path / "tip.json"
+    argv = ["calibrate", "pivot", "--plus-file", str(path), "--plus-name", "StylusToReference=pointer"]
+    assert main([*argv, "--out", str(out), "--quiet"]) == 0, capsys.readouterr().err
+    text = capsys.readouterr().out
+    assert ": 80 polls, 0 video frames" in text and "stopped by end_of_source (kept)" in text
+    rec = read_calibration(out)
+    assert np.linalg.norm(rec.transforms["T_tool_tip"][:3, 3] - TIP) < 1e3 * tol.trans_mm  # exact poses
+    assert np.linalg.norm(rec.transforms["T_tracker_pivot"][:3, 3] - PIVOT) < 1e3 * tol.trans_mm
+    with pytest.raises(SystemExit, match="2"):  # argparse: not PLUSNAME=TOOL
+        main([*argv[:-1], "StylusToReference", "--out", str(out)])
+    assert "must be PLUSNAME=TOOL, e.g. ProbeToReference=scope" in capsys.readouterr().err
+    assert main([*argv, "--duration", "2", "--out", str(tmp_path / "again.json")]) == EXIT["input"]
+    one_error_line(capsys, "--plus-file records every frame of the file: drop --duration")
+
+
+def test_plus_sources_fail_in_one_line_naming_what_to_change(tmp_path, capsys):
+    out = str(tmp_path / "tip.json")
+    assert (
+        main(["record", "--out", str(tmp_path), "--igtl", "127.0.0.1:9", "--duration", "1"]) == EXIT["device"]
+    )
+    one_error_line(capsys, "cannot connect to the OpenIGTLink server at 127.0.0.1:9")
+    peer = PlusPeer({"StylusToReference": pivot_pose}, rate_hz=50.0, duration_s=3.0).start()
+    argv = ["calibrate", "pivot", "--igtl", peer.address, "--igtl-timeout", "0.3", "--duration", "2"]
+    try:
+        assert main([*argv, "--out", out]) == EXIT["device"]  # the default map: ProbeToReference=scope
+    finally:
+        peer.stop()
+    needles = ["no TRANSFORM or POSITION of ['ProbeToReference']", "it sends ['StylusToReference']"]
+    one_error_line(capsys, *needles, "map those in --igtl-name")
+    cases = [
+        (["--igtl", "127.0.0.1:9", "--url", "socket://127.0.0.1:9"], "give one tracker: --url, --emulate"),
+        (["--emulate", "aurora", "--igtl-name", "A=b"], "--igtl-name maps the transforms of --igtl"),
+        (["--igtl", "127.0.0.1:9", "--tool", "scope=scope.rom"], "name them with --igtl-name"),
+    ]
+    for extra, needle in cases:
+        assert main(["calibrate", "pivot", *extra, "--duration", "1", "--out", out]) == EXIT["input"]
+        one_error_line(capsys, needle)
+    rec = ["record", "--out", str(tmp_path), "--emulate", "aurora", "--duration", "1"]
+    assert main([*rec, "--igtl-image", "Image_Reference"]) == EXIT["input"]
+    one_error_line(capsys, "--igtl-image names an IMAGE device of an OpenIGTLink server: give --igtl")

@@ -16,19 +16,10 @@ from endolab.cli import main
 from endolab.cli.failures import EXIT
 from endolab.io.calibration_files import read_calibration
 from endolab.io.igtl import PlusPeer
-from endolab.io.seqfile import write_plus_sequence
 from endolab.io.session import Session
 from endolab.sim.motions import Trajectory
 from tests.helpers.cli import one_error_line
-
-TIP = np.array([5.0, -3.0, 150.0])  # T_tool_tip's translation (mm)
-PIVOT = np.array([20.0, 10.0, -300.0])  # the pivot point in the tracker frame (mm)
-
-
-def pivot_pose(t_s: float) -> np.ndarray:
-    """The pointer turning about its tip, held at PIVOT: ``T_tracker_pointer @ TIP = PIVOT``."""
-    R = se3.exp_so3([0.5 * np.sin(2.0 * t_s), 0.5 * np.cos(1.3 * t_s), 0.3 * np.sin(t_s)])
-    return se3.from_R_t(R, PIVOT - R @ TIP)
+from tests.helpers.pivot_motion import PIVOT, TIP, pivot_pose, write_pivot_file
 
 
 def _session(root) -> Session:
@@ -91,14 +82,8 @@ def test_calibrate_pivot_over_igtl_recovers_the_tip(tmp_path, capsys):
     assert np.linalg.norm(rec.transforms["T_tracker_pivot"][:3, 3] - PIVOT) < 0.01
 
 
-def _pivot_file(path, n: int = 80):
-    t = np.linspace(0.0, 4.0, n)
-    T = np.stack([pivot_pose(s) for s in t])
-    return write_plus_sequence(path, t_s=t + 1000.0, transforms={"StylusToReference": T})
-
-
 def test_calibrate_pivot_from_a_plus_file_recovers_the_tip(tmp_path, tol, capsys):
-    path = _pivot_file(tmp_path / "pivot.seq.nrrd")
+    path = write_pivot_file(tmp_path / "pivot.seq.nrrd")
     out = tmp_path / "tip.json"
     argv = ["calibrate", "pivot", "--plus-file", str(path), "--plus-name", "StylusToReference=pointer"]
     assert main([*argv, "--out", str(out), "--quiet"]) == 0, capsys.readouterr().err

@@ -124,3 +124,17 @@ def test_plus_sources_fail_in_one_line_naming_what_to_change(tmp_path, capsys):
     rec = ["record", "--out", str(tmp_path), "--emulate", "aurora", "--duration", "1"]
     assert main([*rec, "--igtl-image", "Image_Reference"]) == EXIT["input"]
     one_error_line(capsys, "--igtl-image names an IMAGE device of an OpenIGTLink server: give --igtl")
+
+
+def test_calibrate_oblique_takes_an_igtl_stream(tmp_path, capsys, monkeypatch):
+    import io
+
+    grid = tmp_path / "T_plate_grid.txt"
+    np.savetxt(grid, np.eye(4))
+    argv = ["calibrate", "oblique", "--igtl", "127.0.0.1:9", "--chessboard", "9x6", "--square-mm", "25"]
+    argv += ["--plate-grid", str(grid), "--out", str(tmp_path / "scope.json")]
+    assert main(argv) == EXIT["input"]
+    one_error_line(capsys, "needs the scope's camera: --video SRC", "or --igtl-image DEVICE with --igtl")
+    monkeypatch.setattr("sys.stdin", io.StringIO("\n"))  # step 1's Enter
+    assert main([*argv, "--igtl-image", "Image_Reference", "--quiet"]) == EXIT["device"]
+    assert "cannot connect to the OpenIGTLink server at 127.0.0.1:9" in capsys.readouterr().err

@@ -31,14 +31,16 @@ def _plus_name(text: str) -> tuple[str, str]:
     return plus.strip(), tool.strip()
 
 
-def add_plus_tracker_options(p, seconds) -> None:
+def add_plus_tracker_options(p, seconds, *, sources: bool = True) -> None:
     """``--igtl``, ``--igtl-name`` (alias ``--plus-name``), ``--igtl-timeout`` and ``--plus-file``;
-    ``seconds`` is the argparse type of a duration."""
-    p.add_argument(
-        "--igtl",
-        metavar="HOST:PORT",
-        help="tracker from an OpenIGTLink server: PlusServer, 3D Slicer (port 18944 if omitted)",
-    )
+    ``seconds`` is the argparse type of a duration; ``sources=False``: not ``--igtl`` and ``--plus-file``
+    (the parser has its own)."""
+    if sources:
+        p.add_argument(
+            "--igtl",
+            metavar="HOST:PORT",
+            help="tracker from an OpenIGTLink server: PlusServer, 3D Slicer (port 18944 if omitted)",
+        )
     p.add_argument(
         "--igtl-name",
         "--plus-name",
@@ -56,11 +58,12 @@ def add_plus_tracker_options(p, seconds) -> None:
         metavar="S",
         help="--igtl: fail when no named transform (or image) came for S seconds (5)",
     )
-    p.add_argument(
-        "--plus-file",
-        metavar="FILE",
-        help="tracker and camera from a PLUS recording (.seq.mha, .seq.nrrd, .mhd, .nhdr): every frame",
-    )
+    if sources:
+        p.add_argument(
+            "--plus-file",
+            metavar="FILE",
+            help="tracker and camera from a PLUS recording (.seq.mha, .seq.nrrd, .mhd, .nhdr): every frame",
+        )
 
 
 def add_plus_video_options(p) -> None:

@@ -14,6 +14,7 @@ import sys
 
 from ..errors import InputError
 from .acquisition import add_camera_options, capture_options, positive_float, tool_specs
+from .acquisition_plus import add_plus_tracker_options, add_plus_video_options, plus_tracker, plus_video
 from .calibrate import _check_outputs, _outputs, _pattern, _pattern_options, _write, sic_model_option
 
 __all__ = ["add_oblique"]
@@ -40,7 +41,7 @@ file holding T_plate_grid (the plate sensor to its pattern, mm: a 4x4 .txt, .tfm
 """
 
 _LIVE_ONLY = (
-    *("tool", "video", "width", "height", "fps", "fourcc", "backend"),
+    *("tool", "video", "width", "height", "fps", "fourcc", "backend", "igtl_name", "igtl_image"),
     *("chessboard", "charuco", "square_mm", "marker_mm", "plate_grid"),
 )
 
@@ -76,8 +77,8 @@ def _recorded(args):
     given = [f"--{k.replace('_', '-')}" for k in _LIVE_ONLY if getattr(args, k, None)]
     if given:
         raise InputError(
-            f"{', '.join(given)} {'is' if len(given) == 1 else 'are'} for a live tracker (--url); a recorded "
-            "session and the emulator know their plate, tools and camera: drop them"
+            f"{', '.join(given)} {'is' if len(given) == 1 else 'are'} for a live tracker (--url) or stream "
+            "(--igtl); a recorded session and the emulator know their plate, tools and camera: drop them"
         )
     if args.session is not None:
         from ..io.session import session_checksum
@@ -88,15 +89,29 @@ def _recorded(args):
     return source, source_settings(source)
 
 
-def _live(args, show):
-    """Source, settings and feedback hook of ``--url``."""
+def _live_sources(args):
+    """The tracker and camera of ``--url`` and ``--video``, or of ``--igtl`` (and ``--igtl-image``)."""
     from ..acquire import CaptureVideoSource, LiveTrackerSource
+
+    if args.igtl is None:
+        tracker = LiveTrackerSource(args.url, tool_specs(args.tool), baud=args.baud)
+    else:
+        tracker = plus_tracker(args, args.tool)
+    video = plus_video(args, None, tracker)
+    if video is None and args.video is not None:
+        video = CaptureVideoSource(args.video, **capture_options(args))
+    return tracker, video
+
+
+def _live(args, show):
+    """Source, settings and feedback hook of ``--url`` or ``--igtl``."""
     from ..experiments.oblique import LiveSource
     from ..experiments.oblique.procedure import LivePrompts
 
-    if args.video is None:
+    if args.video is None and args.igtl_image is None:
         raise InputError(
-            "a live calibration needs the scope's camera: --video SRC (device index, file or URL)"
+            "a live calibration needs the scope's camera: --video SRC (device index, file or URL), or "
+            "--igtl-image DEVICE with --igtl"
         )
     if args.chessboard is None and args.charuco is None:
         raise InputError(
@@ -106,11 +121,11 @@ def _live(args, show):
         raise InputError("a live calibration needs the plate sensor's pattern pose: --plate-grid FILE")
     pattern, T = _pattern(args), _plate_grid(args.plate_grid)
     tools = {"ems1": args.scope_tool, "ems2": args.head_tool, "plate": args.plate_tool}
-    tracker = LiveTrackerSource(args.url, tool_specs(args.tool), baud=args.baud)
-    video = CaptureVideoSource(args.video, **capture_options(args))
+    tracker, video = _live_sources(args)
     prompts = LivePrompts(_ask)
     source = LiveSource(tracker, video, tools, prompts, sweep_s=args.sweep_s, rate_hz=args.rate_hz)
-    settings = {"pattern": pattern, "T_plate_grid": T, "tool_names": tools, "source_name": f"live {args.url}"}
+    where = args.url or f"OpenIGTLink {args.igtl}"
+    settings = {"pattern": pattern, "T_plate_grid": T, "tool_names": tools, "source_name": f"live {where}"}
     _ask(
         f"step 1: hold the telescope still and turn the camera head slowly through its whole range, for "
         f"{args.sweep_s:g} s from when the tracker starts; press Enter and start turning"
@@ -143,7 +158,7 @@ def _oblique(args) -> int:
 
     _check_outputs(args)
     _check_models(args)
-    if args.url is not None:
+    if args.url is not None or args.igtl is not None:
         source, settings, hook = _live(args, show)
     else:
         (source, settings), hook = _recorded(args), show
@@ -176,6 +191,9 @@ def add_oblique(sub) -> None:
     src.add_argument("--session", metavar="DIR", help="a recorded paper-000 session (e.g. data/oblique_000)")
     src.add_argument("--emulate", action="store_true", help="the NDI emulator and the rendered camera")
     src.add_argument("--url", metavar="URL", help="a live tracker: serial port or socket://host:8765")
+    src.add_argument(
+        "--igtl", metavar="HOST:PORT", help="a live tracker over OpenIGTLink: PlusServer, Slicer"
+    )
     ob.add_argument("--seed", type=int, default=0, help="RANSAC's seed; --emulate: also the world's (0)")
     ob.add_argument("--tool", action="append", metavar="NAME[=ROM]", help="live: a tool to track (repeat)")
     ob.add_argument("--scope-tool", default=TOOLS["ems1"], metavar="NAME", help="live: EMS1's tool name")
@@ -185,6 +203,9 @@ def add_oblique(sub) -> None:
     )
     ob.add_argument("--baud", type=int, default=115200, help="live: serial baud rate (115200)")
     ob.add_argument("--video", metavar="SRC", help="live: the scope's camera (device index, file or URL)")
+    add_plus_tracker_options(ob, positive_float, sources=False)
+    add_plus_video_options(ob)
+    ob.set_defaults(plus_file=None, video_right=None)
     add_camera_options(ob)
     _pattern_options(ob, required=False)
     ob.add_argument("--plate-grid", metavar="FILE", help="live: T_plate_grid (plate sensor to pattern, mm)")

@@ -22,6 +22,7 @@ align_poses_to_frames(t_pose_s, T_pose, t_frame_s, max_gap_s=...) -> AlignedPose
 export_session_seq_mha(session, path, cam=None)
 IgtlTrackerSource(host_port, names), IgtlVideoSource(host_port, device), igtl_sources(host_port, names=...):
     OpenIGTLink (PlusServer, Slicer); the extra ``endolab[igtl]``, imported when first used
+igtl_live.igtl_live(igtl, names, image, camera=...): an experiment's live settings over OpenIGTLink
 """
 
 from .align import (

@@ -499,8 +499,8 @@ def live_layout(params: Params, layout: str | None) -> str:
 def acquire_live(
     params: Params,
     *,
-    tracker,
-    camera,
+    tracker=None,
+    camera=None,
     out,
     layout: str | None = None,
     tools=None,
@@ -511,6 +511,9 @@ def acquire_live(
     feedback=None,
     still=None,
     timeout_s: float | None = None,
+    igtl: str | None = None,
+    igtl_names: dict | None = None,
+    igtl_image: str | None = None,
 ) -> Path:
     """Record one layout's live protocol (:class:`LiveAcquisition`); returns the session folder.
 
@@ -542,13 +545,33 @@ def acquire_live(
     still : dict, optional
     timeout_s : float, optional
         Longest wait for a still pose (s; None: no limit).
+    igtl : str, optional
+        Instead of ``tracker``: PlusServer's (or Slicer's) OpenIGTLink server, ``"host:port"``
+        (:func:`endolab.acquire.igtl_live.igtl_live`).
+    igtl_names : dict, optional
+        ``igtl``: PLUS name to tracker tool name, e.g. ``{"ScopeToTracker": "scope", "BoardToTracker":
+        "gridmarker"}`` (then ``tool_names`` may stay the default).
+    igtl_image : str, optional
+        ``igtl``: the IMAGE device that is the camera (PlusServer: ``"Image_Reference"``), instead of
+        ``camera``.
 
     Returns
     -------
     Path
     """
+    from ...acquire.igtl_live import igtl_live
+
     layout = live_layout(params, layout)
-    src, cam = _tracker_source(tracker, tools), _camera_source(camera, camera_options)
+    over = igtl_live(igtl, igtl_names, igtl_image, camera=camera, other="tracker" if tracker else None)
+    if over is None:
+        src, cam = _tracker_source(tracker, tools), _camera_source(camera, camera_options)
+    else:
+        if tools or (camera_options and igtl_image is not None):
+            raise InputError(
+                "tools and camera_options are for a tracker URL and a camera index, file or URL; an "
+                "OpenIGTLink server's tools are its igtl_names, its images come as sent"
+            )
+        src, cam = over[0], over[1] if igtl_image is not None else _camera_source(camera, camera_options)
     acq = LiveAcquisition(
         params, src, cam, layout=layout, out=out, tool_names=tool_names, session_id=session_id, still=still
     )

@@ -91,6 +91,9 @@ def run(
     tools=None,
     tool_names=None,
     trigger=None,
+    igtl: str | None = None,
+    igtl_names: dict | None = None,
+    igtl_image: str | None = None,
 ) -> Results:
     """The whole experiment from ``source``: the calibration, Tables 1-2, Fig. 7 and Fig. 8-9's data.
 
@@ -127,13 +130,22 @@ def run(
         Sensor -> tool name as the tracker reports them (default :data:`~.sources.TOOLS`).
     trigger : callable, optional
         ``trigger(prompt)`` before each poll after the sweep of a real tracker (``input``, a pedal).
+    igtl : str, optional
+        ``"live"``, instead of ``tracker_url``: PlusServer's (or Slicer's) OpenIGTLink server
+        ``"host:port"`` (:func:`endolab.acquire.igtl_live.igtl_live`); needs ``camera`` or ``igtl_image``.
+    igtl_names : dict, optional
+        ``igtl``: PLUS name to the sensors' tool names (``tool_names``, default :data:`~.sources.TOOLS`),
+        e.g. ``{"ScopeToReference": "scope", "HeadToReference": "head", "PlateToReference": "gridmarker"}``.
+    igtl_image : str, optional
+        ``igtl``: the IMAGE device that is the scope's camera (PlusServer: ``"Image_Reference"``).
 
     Returns
     -------
     Results
     """
     live = {"camera": camera, "tracker_url": tracker_url, "tools": tools, "tool_names": tool_names}
-    params, observed = _observed(params, source, session, dict(live, trigger=trigger))
+    over = {"igtl": igtl, "igtl_names": igtl_names, "igtl_image": igtl_image}
+    params, observed = _observed(params, source, session, dict(live, trigger=trigger, **over))
     steps = _Steps(progress)
     trial = run_trial(params, RECORDED_TRIAL, exp3=True, source=observed)
     steps.done()
@@ -187,8 +199,12 @@ def _observed(params: Params | None, source: str, session, live: dict) -> tuple[
         if all(getattr(p, k) == getattr(own, k) for k in EXP3_PLAN_FIELDS):
             return p, recorded
         return p, RecordedCalibrationSource(recorded, p)
-    if source != "live" and (live["camera"] is not None or live["tracker_url"]):
-        raise InputError(f"camera= and tracker_url= are for source='live'; got source={source!r}")
+    igtl = {k: live.pop(k) for k in ("igtl", "igtl_names", "igtl_image")}
+    if source != "live" and (live["camera"] is not None or live["tracker_url"] or igtl["igtl"]):
+        raise InputError(f"camera=, tracker_url= and igtl= are for source='live'; got source={source!r}")
+    over = _over_igtl(params, igtl, live) if source == "live" else None
+    if over is not None:
+        return params, over
     if source == "live" and live["camera"] is not None:
         return params, camera_source(params, live.pop("camera"), **live)
     if source == "live" and live["tracker_url"]:
@@ -201,6 +217,26 @@ def _observed(params: Params | None, source: str, session, live: dict) -> tuple[
     if source == "simulate":
         return params, None
     raise InputError(f"source must be one of {list(SOURCES)}; got {source!r}")
+
+
+def _over_igtl(params: Params, igtl: dict, live: dict):
+    """``"live"`` over OpenIGTLink: the camera source of ``igtl``'s tracker (``igtl``: the keywords
+    ``igtl``, ``igtl_names``, ``igtl_image``), or None without an address."""
+    from ...acquire.igtl_live import igtl_live
+
+    other = "tracker_url" if live["tracker_url"] else None
+    over = igtl_live(igtl["igtl"], igtl["igtl_names"], igtl["igtl_image"], camera=live["camera"], other=other)
+    if over is None:
+        return None
+    if over[1] is None:
+        raise InputError(
+            "a tracker over OpenIGTLink needs the scope's camera too: pass camera=CaptureVideoSource(...) "
+            "or igtl_image= (the server's IMAGE device)"
+        )
+    if live["tools"]:
+        raise InputError("tools= are a tracker URL's; an OpenIGTLink server's tools are its igtl_names")
+    kw = {"tool_names": live["tool_names"], "trigger": live["trigger"]}
+    return camera_source(params, over[1], tracker=over[0], **kw)
 
 
 class _Steps:

@@ -360,6 +360,21 @@ def camera_live_acquisition(
     )
 
 
+def _over_igtl(params, igtl, names, camera, tracker_url, tools, rig, trigger) -> Acquisition:
+    """``"live"`` with the tracker over OpenIGTLink and a stereo ``camera``."""
+    from ...acquire.igtl_live import igtl_live
+
+    tracker, _ = igtl_live(igtl, names, camera=camera, other="tracker_url" if tracker_url else None)
+    if camera is None:
+        raise InputError(
+            "a tracker over OpenIGTLink needs the stereo camera too: pass camera=SplitVideoSource(...) or "
+            "StereoVideoSource(...) (endolab.acquire) and its rig"
+        )
+    if tools:
+        raise InputError("tools= are a tracker URL's; an OpenIGTLink server's tools are its igtl_names")
+    return camera_live_acquisition(params, camera, tracker=tracker, rig=rig, trigger=trigger)
+
+
 def acquire(
     params: Params,
     source: str = "recorded",
@@ -371,6 +386,8 @@ def acquire(
     rig: StereoRig | None = None,
     trigger=None,
     progress: bool = False,
+    igtl: str | None = None,
+    igtl_names: dict | None = None,
 ) -> Acquisition:
     """The acquisition from ``source``.
 
@@ -395,6 +412,12 @@ def acquire(
         ``trigger(kind, i)`` before each capture from a real tracker (a pedal, ``input``).
     progress : bool
         ``"live"`` with the emulator's images: a tqdm bar over the polls.
+    igtl : str, optional
+        ``"live"``, instead of ``tracker_url``: PlusServer's (or Slicer's) OpenIGTLink server
+        ``"host:port"`` (:func:`endolab.acquire.igtl_live.igtl_live`); needs ``camera`` and ``rig``.
+    igtl_names : dict, optional
+        ``igtl``: PLUS name to tool name (``scope``, ``pointer``), e.g. ``{"ScopeToTracker": "scope",
+        "PointerToTracker": "pointer"}``.
 
     Returns
     -------
@@ -405,6 +428,8 @@ def acquire(
     if source == "simulate":
         return simulate_acquisition(params)
     if source == "live":
+        if igtl is not None or igtl_names is not None:
+            return _over_igtl(params, igtl, igtl_names, camera, tracker_url, tools, rig, trigger)
         if camera is not None:
             return camera_live_acquisition(
                 params, camera, tracker_url=tracker_url, tools=tools, rig=rig, trigger=trigger

@@ -101,7 +101,8 @@ recorded session, the emulator or a live tracker and camera (:class:`LiveSource`
 :class:`LivePrompts`) and writes a calibration file (:func:`oblique_record`) and a report
 (:mod:`.calibration_report`); :func:`read_oblique_calibration` reads the file back as an
 :class:`ObliqueCalibrationFile` whose ``camera_at(T_tracker_ems1, T_tracker_ems2)`` is the
-rotation-corrected camera of a new pose.
+rotation-corrected camera of a new pose; :func:`publish_oblique` (:mod:`.publish`) sends it, with each
+frame overlaid, to 3D Slicer over OpenIGTLink.
 
 Recorded session: ``endolab record-dataset 000 --out data/oblique_000`` runs the NDI emulator (Aurora
 profile, a virtual clock) on :func:`recording_scene`, records every poll through
@@ -117,7 +118,8 @@ one trial), :mod:`.readings` (Experiment 3's two readings and their budgets), :m
 paper's tables and Fig. 6), :mod:`.findings` (the fidelity items, the closing note), :mod:`.sweeps`
 (the analyses beyond the paper),
 :mod:`.study` (the Monte-Carlo study), :mod:`.run` (:func:`run`), :mod:`.procedure`,
-:mod:`.oblique_file` and :mod:`.calibration_report` (``endolab calibrate oblique``, its file and report).
+:mod:`.oblique_file` and :mod:`.calibration_report` (``endolab calibrate oblique``, its file and report),
+:mod:`.publish` (to Slicer).
 Everything public is importable from ``endolab.experiments.oblique``.
 
 No parameter here was chosen to reproduce a published number; every value is from the paper (with its
@@ -160,6 +162,9 @@ from .params import PUBLISHED as PUBLISHED
 from .params import Params as Params
 from .procedure import LivePrompts as LivePrompts
 from .procedure import calibrate_oblique as calibrate_oblique
+from .publish import ObliqueFrame as ObliqueFrame
+from .publish import ObliqueSample as ObliqueSample
+from .publish import publish_oblique as publish_oblique
 from .readings import BUDGET_COLUMNS as BUDGET_COLUMNS
 from .readings import error_budget_summary as error_budget_summary
 from .readings import experiment3 as experiment3

@@ -16,6 +16,7 @@ from endolab.cli import main
 from endolab.cli.failures import EXIT
 from endolab.io.calibration_files import read_calibration
 from endolab.io.igtl import PlusPeer
+from endolab.io.seqfile import write_plus_sequence
 from endolab.io.session import Session
 from endolab.sim.motions import Trajectory
 from tests.helpers.cli import one_error_line
@@ -25,6 +26,15 @@ from tests.helpers.pivot_motion import PIVOT, TIP, pivot_pose, write_pivot_file
 def _session(root) -> Session:
     (path,) = [p for p in root.iterdir() if p.is_dir()]
     return Session(path)
+
+
+def _run(peer, argv, capsys) -> str:
+    """``endolab ARGV --quiet`` while ``peer`` streams (stopped afterwards); its stdout."""
+    try:
+        assert main([*argv, "--quiet"]) == 0, capsys.readouterr().err
+    finally:
+        peer.stop()
+    return capsys.readouterr().out
 
 
 def test_record_igtl_writes_the_mapped_tools_and_the_image_stream(tmp_path, rng, tol, capsys):
@@ -45,10 +55,7 @@ def test_record_igtl_writes_the_mapped_tools_and_the_image_stream(tmp_path, rng,
         "Image_Reference",
     ]
     argv += ["--igtl-name", "ProbeToReference=scope", "--igtl-name", "StylusToReference=stylus"]
-    try:
-        assert main([*argv, "--duration", "1", "--quiet"]) == 0, capsys.readouterr().err
-    finally:
-        peer.stop()
+    _run(peer, [*argv, "--duration", "1"], capsys)
     s = _session(tmp_path)
     assert s.trackers == ["igtl0"] and s.cameras == ["cam0"]
     assert s.manifest["devices"]["igtl0"]["names"] == {
@@ -72,11 +79,7 @@ def test_calibrate_pivot_over_igtl_recovers_the_tip(tmp_path, capsys):
     peer = PlusPeer({"StylusToReference": pivot_pose}, rate_hz=50.0, duration_s=4.0).start()
     out = tmp_path / "tip.json"
     argv = ["calibrate", "pivot", "--igtl", peer.address, "--igtl-name", "StylusToReference=pointer"]
-    try:
-        assert main([*argv, "--duration", "1.5", "--out", str(out), "--quiet"]) == 0, capsys.readouterr().err
-    finally:
-        peer.stop()
-    assert "stopped by limit (kept)" in capsys.readouterr().out
+    assert "stopped by limit (kept)" in _run(peer, [*argv, "--duration", "1.5", "--out", str(out)], capsys)
     rec = read_calibration(out)
     assert np.linalg.norm(rec.transforms["T_tool_tip"][:3, 3] - TIP) < 0.01  # float32 poses, no noise
     assert np.linalg.norm(rec.transforms["T_tracker_pivot"][:3, 3] - PIVOT) < 0.01
@@ -138,3 +141,66 @@ def test_calibrate_oblique_takes_an_igtl_stream(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr("sys.stdin", io.StringIO("\n"))  # step 1's Enter
     assert main([*argv, "--igtl-image", "Image_Reference", "--quiet"]) == EXIT["device"]
     assert "cannot connect to the OpenIGTLink server at 127.0.0.1:9" in capsys.readouterr().err
+
+
+@pytest.mark.slow  # the scene at twice real speed: 6 s
+def test_calibrate_hand_eye_over_igtl_with_its_image_stream_recovers_the_truth(tmp_path, capsys):
+    """The peer plays ``tests/helpers/scope_scene.py`` at twice its speed: the scope's exact poses and the
+    board rendered through the true camera (blank between the holds), as PlusServer's TRANSFORM and
+    IMAGE streams; the hand-eye comes within the CLI's own Cramer-Rao bound of the truth."""
+    from endolab.io.calibration_files import CalibrationRecord, write_calibration
+    from endolab.sim.render import render_pattern
+    from tests.helpers import scope_scene as sc
+
+    speed, (X_true, W_true, _), cache = 2.0, sc.truth(), {}
+
+    def image(t_s: float) -> np.ndarray:
+        t = speed * t_s
+        kind = sc.frame_kind(t)
+        if kind == "blank":
+            return np.full((sc.SIZE[1], sc.SIZE[0]), 128, np.uint8)
+        key = int(t // (sc.HOLD_S + sc.MOVE_S)) if kind == "view" else round(t, 2)
+        if key not in cache:
+            C = se3.inv(X_true) @ se3.inv(sc.scope_pose(t)) @ W_true  # T_cam_grid
+            cache[key] = np.clip(np.rint(render_pattern(sc.board(), sc.camera(), C)), 0, 255).astype(np.uint8)
+        return cache[key]
+
+    camera = tmp_path / "camera.json"
+    write_calibration(CalibrationRecord(K=sc.K_TRUE, dist=sc.DIST_TRUE, image_size=sc.SIZE), camera)
+    poses = {"ProbeToReference": lambda t: sc.scope_pose(speed * t)}
+    duration = sc.duration_s() / speed + 0.5
+    peer = PlusPeer(poses, rate_hz=60.0, image=image, fps=speed * sc.FPS, duration_s=duration).start()
+    out = tmp_path / "he.json"
+    argv = ["calibrate", "hand-eye", "--igtl", peer.address, "--igtl-image", "Image_Reference"]
+    argv += ["--camera", str(camera), "--chessboard", "9x6", "--square-mm", "25", "--views", "8"]
+    assert "8 usable views counted (kept)" in _run(
+        peer, [*argv, "--duration", "20", "--out", str(out)], capsys
+    )
+    rec = read_calibration(out)
+    b = rec.provenance["bound"]
+    assert se3.rot_err_deg(rec.transforms["T_scope_cam"], X_true) < b["rmse_T_scope_cam_rot_deg"]
+    assert se3.trans_err_mm(rec.transforms["T_scope_cam"], X_true) < b["rmse_T_scope_cam_trans_mm"]
+
+
+def test_record_plus_file_keeps_every_frame_and_image(tmp_path, tol, capsys):
+    t = np.linspace(0.0, 1.0, 12)
+    T = np.stack([pivot_pose(s) for s in t])
+    images = np.stack([acquire_video.test_pattern(s, 32, 24) for s in t])  # BGR, one per frame
+    path = write_plus_sequence(tmp_path / "r.seq.mha", t_s=t + 50.0, transforms={"StylusToReference": T},
+                               images=images)  # fmt: skip
+    argv = [
+        "record",
+        "--out",
+        str(tmp_path / "s"),
+        "--plus-file",
+        str(path),
+        "--plus-name",
+        "StylusToReference=pointer",
+    ]
+    assert main([*argv, "--quiet"]) == 0, capsys.readouterr().err
+    assert "12 polls, 12 video frames" in capsys.readouterr().out
+    s = _session(tmp_path / "s")
+    _, T_got, state, _ = s.track("pointer", "ndi0")
+    assert (state == "OK").all() and np.abs(T_got - T).max() < tol.trans_mm * 1e3
+    got = s.read_image("cam0", s.video_index("cam0")[3]).astype(float)
+    assert np.abs(got - images[3]).mean() < 10  # JPEG's loss only

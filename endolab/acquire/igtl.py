@@ -15,7 +15,8 @@ absent from its group is ``"MISSING"``. ``names`` maps PLUS device names to endo
 (``{"ProbeToReference": "scope"}``): ``T_tracker_tool`` is PLUS's ``ToolToReference``, so endolab's
 ``tracker`` frame is PLUS's reference frame. The fields of an OpenIGTLink frame:
 
-* ``t_rx_ns``: host ``time.monotonic_ns()`` when the group's last message was received;
+* ``t_rx_ns``: host ``time.monotonic_ns()`` when the group's last message was received (1 ns after the
+  previous frame's when both came in one read, so that it is strictly increasing);
 * ``t_tx_ns``: the sender's timestamp on the host clock, ``t_sender + offset`` with the clock offset
   estimated by the client (:mod:`endolab.io.igtl.clock`; a push stream has no request to time), so
   ``t_tx_ns <= t_rx_ns``; :meth:`IgtlTrackerSource.clock_fit` reports the offset and its spread, and
@@ -189,6 +190,7 @@ class IgtlTrackerSource(_OnLink, TrackerSource):
         self._deadline = 0.0
         self._pending = None
         self._seq = 0
+        self._last_t_rx = 0
         self._states: dict = {}
         self._ignored: set = set()
         self._events: list[dict] = []
@@ -292,7 +294,10 @@ class IgtlTrackerSource(_OnLink, TrackerSource):
         for device in self.names:
             self._note_state(device, group.get(device))
         first = next(iter(group.values()))
-        t_rx = max(s.t_rx_ns for s in group.values())
+        # the frames cut from one recv share its time: each is kept 1 ns after the one before, so that a
+        # session's time series stay strictly increasing (the alignment of poses to frames needs it)
+        t_rx = max(max(s.t_rx_ns for s in group.values()), self._last_t_rx + 1)
+        self._last_t_rx = t_rx
         out = TrackerFrame(
             seq=self._seq,
             t_tx_ns=self.link.host_time_ns(self._group_ts, t_rx),

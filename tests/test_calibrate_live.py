@@ -209,3 +209,42 @@ def test_the_live_counter_stops_the_recording_at_the_views_asked(tmp_path):
     assert stop.is_set() and counter.n_views == 3 and counter.error is None
     assert [round(k.obs.level) for k in counter.picker.kept] == [100, 110, 120]
     assert t < 3 * 1.5 + 0.5  # stopped at the third station, not at the end
+
+
+@pytest.mark.slow  # the scene in real time: 11 s
+def test_guided_hand_eye_live_takes_still_views_and_says_the_next_move(rig, tmp_path, capsys):
+    """--guide: views are taken while the scope is held, each followed by a line with the predicted tip
+    error and the next move; the file holds the guided views' ML calibration, near the truth."""
+    video, scenario, camera = rig
+    out = tmp_path / "he.json"
+    argv = ["calibrate", "hand-eye", "--emulate", "spectra", "--scenario", str(scenario), "--tool", "scope"]
+    argv += ["--video", str(video), "--video-paced", "--camera", str(camera), *CHESS, "--guide"]
+    argv += ["--tolerance-mm", "0.05", "--hold-s", "0.3", "--duration", str(sc.duration_s() + 1.0)]
+    argv += ["--out", str(out)]  # the scene holds each station 0.6 s in view: --hold-s 0.3 leaves a margin
+    assert main(argv) == 0, capsys.readouterr().err
+    captured = capsys.readouterr()
+    kept_lines = [ln.split("\r")[-1] for ln in captured.err.split("\n") if "predicted" in ln]
+    n_views = read_calibration(out).provenance["n_views"]
+    assert n_views >= len(sc.ANGLES) - 2, captured.err  # a view per held station, or nearly
+    assert len(kept_lines) >= n_views - 2  # views 1, 2: fixed first moves; then a prediction each
+    assert all("next: " in ln for ln in kept_lines), kept_lines
+    assert f"{n_views} views taken (kept)" in captured.out
+    rec = read_calibration(out)
+    assert rec.provenance["guided"] is True and rec.provenance["session"].startswith(str(tmp_path))
+    X_true, _, _ = sc.truth()
+    b = rec.provenance["bound"]  # the bound of these views' corners and the tracker noise given
+    X = rec.transforms["T_scope_cam"]
+    assert se3.rot_err_deg(X, X_true) < 3 * b["rmse_T_scope_cam_rot_deg"]
+    assert se3.trans_err_mm(X, X_true) < 3 * b["rmse_T_scope_cam_trans_mm"]
+
+
+def test_guide_needs_a_live_source_and_the_scope_tool(rig, tmp_path, capsys):
+    video, scenario, camera = rig
+    out = tmp_path / "he.json"
+    base = ["calibrate", "hand-eye", "--camera", str(camera), *CHESS, "--guide", "--out", str(out)]
+    assert main([*base, "--session", str(tmp_path)]) == EXIT["input"]
+    one_error_line(capsys, "--guide guides a live recording")
+    live = ["--emulate", "spectra", "--scenario", str(scenario), "--video", str(video)]
+    assert main([*base, *live]) == EXIT["input"]
+    one_error_line(capsys, "--guide follows one tool", "--tool NAME")
+    assert list(tmp_path.iterdir()) == []

@@ -181,8 +181,8 @@ def status_line(record: FrameStatus, width: int | None = None) -> str:
     Returns
     -------
     str
-        E.g. ``"7 views | predicted 0.214 mm (tolerance 0.125) | residual 0.08 mm | next: tilt about
-        ... | hold still 0.2/0.5 s"``; no newline.
+        E.g. ``"7 views | predicted 0.214 mm (tolerance 0.125) | residual 0.08 mm | hold still 0.2/0.5 s
+        | next: tilt about ..."``; no newline.
     """
     v = record.view
     parts = [f"{record.n_views} view{'s' if record.n_views != 1 else ''}"]
@@ -190,10 +190,10 @@ def status_line(record: FrameStatus, width: int | None = None) -> str:
         parts.append(f"predicted {v.predicted_tip_mm:.3f} mm (tolerance {v.tolerance_mm:g})")
     if v is not None and math.isfinite(v.residual_rms_mm):
         parts.append(f"residual {v.residual_rms_mm:.2f} mm")
+    if v is None or not v.stop:
+        parts.append(record.detail)  # the frame's state first: a cut line keeps it
     if v is not None:
         parts.append(v.instruction if v.stop else f"next: {v.instruction}")
-    if v is None or not v.stop:
-        parts.append(record.detail)
     line = " | ".join(parts)
     if width is not None and len(line) > width:
         line = line[: max(int(width) - 3, 0)] + "..."

@@ -227,9 +227,12 @@ def start_camera(video, args) -> None:
         raise DeviceError(f"{which}: {exc}") from None
 
 
-def record_from_args(args, root, tracker, video, *, note=lambda summary: "", **options):
+def record_from_args(
+    args, root, tracker, video, *, note=lambda summary: "", progress: bool = True, **options
+):
     """Open the camera first (a wrong ``--video`` fails at once), record for ``--duration`` (progress on
-    stderr unless ``--quiet``), and print the session's line; returns the ``RecordingSummary``.
+    stderr unless ``--quiet`` or ``progress`` is False: a caller with its own live line), and print the
+    session's line; returns the ``RecordingSummary``.
 
     ``options`` go to :func:`endolab.acquire.record_session`; ``note(summary)`` ends the line.
     """
@@ -237,9 +240,9 @@ def record_from_args(args, root, tracker, video, *, note=lambda summary: "", **o
 
     if video is not None:
         start_camera(video, args)
-    progress = None if args.quiet else progress_line
-    summary = record_session(root, tracker, video, duration_s=args.duration, progress=progress, **options)
-    if progress is not None:
+    line = None if (args.quiet or not progress) else progress_line
+    summary = record_session(root, tracker, video, duration_s=args.duration, progress=line, **options)
+    if not args.quiet:  # end the live line (the progress or the caller's)
         sys.stderr.write("\n")
     sys.stdout.write(
         f"session {summary.path}: {summary.n_polls} polls, {summary.n_video_frames} video frames, "

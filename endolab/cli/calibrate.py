@@ -553,9 +553,10 @@ def add_calibrate_commands(sub) -> None:
         "is recorded, kept, and calibrated from). Each procedure writes a calibration file (format from "
         "the suffix) and, with --report, a PNG/HTML report: residuals per view, coverage, the Cramer-Rao "
         "bound of the achieved design, outliers.",
-        epilog="Procedures: camera, pivot, hand-eye (moving the scope or a tracked board), stereo, invariant-point "
-        "(paper 002's hand-eye from a fixed dot), single-image (paper 000's SIC), oblique (paper 000's "
-        "oblique-scope calibration, from a recorded session, the emulator or a live tracker and camera). "
+        epilog="Procedures: camera, pivot, hand-eye (moving the scope or a tracked board), stereo, "
+        "invariant-point (paper 002's hand-eye from a fixed dot), single-image (paper 000's SIC), oblique "
+        "(paper 000's oblique-scope calibration, from a recorded session, the emulator or a live tracker "
+        "and camera). "
         "Run 'endolab calibrate PROCEDURE --help' for its options and examples.",
     )
     cal.set_defaults(func=lambda _args: (cal.print_help(sys.stderr), 2)[1])

@@ -150,6 +150,26 @@ def add_view_options(p, procedure: str) -> None:
     live.add_argument("--duration", type=positive_float, help="seconds to record (default: until Ctrl-C)")
     if spec.video:
         live.add_argument("--views", type=positive_int, help="stop once N usable views were recorded")
+    if procedure == "hand-eye":
+        live.add_argument(
+            "--guide",
+            action="store_true",
+            help="guided: a view is taken whenever the scope is held still with the whole pattern in view, "
+            "then a live line says which move lowers the predicted tip error most; stops at --tolerance-mm",
+        )
+        live.add_argument(
+            "--tolerance-mm",
+            type=positive_float,
+            default=0.5,
+            help="--guide: stop when the predicted RMS tip error is at most this (0.5 mm)",
+        )
+        live.add_argument(
+            "--hold-s",
+            type=positive_float,
+            default=0.5,
+            help="--guide: how long the scope is held still, the pattern in view, before a view is taken "
+            "(0.5 s; at least 0.3)",
+        )
     p.epilog = (p.epilog or "") + _EXAMPLES[procedure]
 
 
@@ -292,6 +312,10 @@ def run_from_views(args, procedure: str) -> int:
             "form or the other"
         )
     inputs = _prepare(args, procedure)
+    if getattr(args, "guide", False):
+        if not live:
+            raise InputError("--guide guides a live recording: give --url or --emulate, and --video")
+        return _guided(args, inputs)
     if live:
         session, cam = _record(args, procedure, inputs)
         split = None  # a live stereo camera is recorded as its two views, left and right
@@ -329,8 +353,10 @@ def _session_folder(args) -> Path:
     return folder
 
 
-def _record(args, procedure: str, inputs: dict) -> tuple[Path, str | None]:
-    """Record the live source into a new session; returns its folder and the camera to calibrate."""
+def _record(args, procedure: str, inputs: dict, guide=None) -> tuple:
+    """Record the live source into a new session; returns its folder and the camera to calibrate (with
+    ``guide``, a :class:`~endolab.acquire.guided_hand_eye.GuidedHandEye`: its folder and the
+    :class:`~endolab.acquire.live_guide.LiveGuide` that guided it)."""
     from ..acquire.live_views import LiveViewCounter
     from .acquisition import capture_source, record_from_args, stop_on_signals, tracker_source
 
@@ -352,7 +378,11 @@ def _record(args, procedure: str, inputs: dict) -> tuple[Path, str | None]:
     folder = _session_folder(args)
     stop = threading.Event()
     counter = None
-    if getattr(args, "views", None):
+    if guide is not None:
+        from ..acquire.live_guide import LiveGuide
+
+        counter = LiveGuide(guide, stop, cam=cam, on_status=_guide_line(args.quiet))
+    elif getattr(args, "views", None):
         cams = video.cams if spec.stereo else (cam,)
         counter = LiveViewCounter(
             _detector(procedure, inputs),
@@ -373,7 +403,8 @@ def _record(args, procedure: str, inputs: dict) -> tuple[Path, str | None]:
             video,
             session_id=folder.name,
             stop=stop,
-            note=lambda _: (f", {counter.n_views} usable views counted" if counter else "") + " (kept)",
+            note=lambda _: _note(counter, guide is not None),
+            progress=guide is None,
             **taps,
         )
     finally:
@@ -381,4 +412,69 @@ def _record(args, procedure: str, inputs: dict) -> tuple[Path, str | None]:
             counter.close()
     if counter is not None and counter.error is not None:
         raise counter.error
-    return summary.path, cam
+    return summary.path, (counter if guide is not None else cam)
+
+
+def _note(counter, guided: bool) -> str:
+    """The end of the recording's line: the views counted or taken, and that the session is kept."""
+    if counter is None:
+        return " (kept)"
+    return f", {counter.n_views} {'views taken' if guided else 'usable views counted'} (kept)"
+
+
+def _guided(args, inputs: dict) -> int:
+    """``calibrate hand-eye --guide``: record with the live guide, then write the calibration of its views."""
+    from dataclasses import replace
+
+    from ..acquire.guided_hand_eye import GuidedHandEye
+    from ..io.provenance import jsonable
+    from .calibrate import _write
+
+    tool = _tool_name(args)
+    if tool is None:
+        raise InputError("--guide follows one tool: name the scope with --tool NAME (NAME=ROM with --url)")
+    max_views = args.views or args.max_views
+    if max_views < 3:
+        raise InputError(f"--guide needs at least 3 views; got --views {max_views}")
+    from ..acquire.view_gate import ViewRule
+
+    session = GuidedHandEye(
+        tool,
+        inputs["pattern"],
+        inputs["camera"],
+        tolerance_mm=args.tolerance_mm,
+        max_views=max_views,
+        tracker_sigma=(args.sigma_trans_mm, args.sigma_rot_rad),
+        method=inputs["method"],
+        rule=ViewRule(hold_s=args.hold_s),
+    )
+    folder, guide = _record(args, "hand-eye", inputs, guide=session)
+    try:
+        run = guide.result()
+    except EndolabError as exc:
+        raise type(exc)(
+            f"{exc} (the recording is kept: calibrate it again with --session {folder})"
+        ) from None
+    prov = {**run.record.provenance, "session": str(folder), "guided": True}
+    _write(args, replace(run, record=replace(run.record, provenance=jsonable(prov, "provenance"))))
+    return 0
+
+
+def _guide_line(quiet: bool):
+    """The live terminal line of a guided session: rewritten per frame, one kept line per view."""
+    import shutil
+    import sys
+
+    from ..acquire.guided_status import status_line
+
+    def show(status) -> None:
+        if quiet:
+            return
+        width = shutil.get_terminal_size((120, 24)).columns - 1
+        if status.accepted:
+            sys.stderr.write("\r" + " " * width + "\r" + status_line(status, width) + "\n")
+        else:
+            sys.stderr.write("\r" + status_line(status, width).ljust(width))
+        sys.stderr.flush()
+
+    return show

@@ -258,9 +258,9 @@ class GuidedHandEye:
     def add_frame(self, t_s: float, image, frame_index: int = -1) -> FrameStatus:
         """One video frame (time s, BGR or grey uint8 image): its state, and a view if it is accepted."""
         T = self._paired(t_s)
-        state, why, n_corners, view = self.gate.pose_state(t_s, T), "", 0, None
+        state, why, uv, view = self.gate.pose_state(t_s, T), "", None, None
         if state is None:
-            det, n_corners, why = self._detect(image)
+            det, uv, why = self._detect(image)
             state = self.gate.hold_state(t_s, det is not None)
             if state == ACCEPTED:
                 try:
@@ -281,10 +281,13 @@ class GuidedHandEye:
             self.gate.speed_deg_s,
             self.gate.held_s,
             self.gate.rule.hold_s,
-            int(n_corners),
+            0 if uv is None else len(uv),
             view is not None,
             len(self.views),
             latest,
+            T,
+            image,
+            uv,
         )
 
     def _paired(self, t_s: float) -> np.ndarray | None:
@@ -294,16 +297,17 @@ class GuidedHandEye:
         return T if abs(t - t_s) <= self.gate.rule.max_gap_s and np.isfinite(T).all() else None
 
     def _detect(self, image):
+        """``(detection or None when no view can come of it, the points found (N, 2) px or None, why)``."""
         try:
             det = self.pattern.detect(image)
         except DetectionError:
-            return None, 0, "the pattern is not in view"
-        n, m = det.n_corners, self.pattern.n_points
+            return None, None, "the pattern is not in view"
+        n, m, uv = det.n_corners, self.pattern.n_points, det.image_points
         if det.coverage < self.gate.rule.min_coverage:
-            return None, n, f"{n} of {m} pattern points found: bring the whole pattern into view"
+            return None, uv, f"{n} of {m} pattern points found: bring the whole pattern into view"
         if not det.absolute_ids:
-            return None, n, "the pattern's placement is ambiguous (a partial board): show all of it"
-        return det, n, ""
+            return None, uv, "the pattern's placement is ambiguous (a partial board): show all of it"
+        return det, uv, ""
 
     def _detail(self, state: str, why: str) -> str:
         g = self.gate

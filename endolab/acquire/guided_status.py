@@ -127,6 +127,14 @@ class FrameStatus:
     n_views : int
     view : ViewStatus or None
         The status after the latest view (None before the first).
+    T_tracker_scope : numpy.ndarray, shape (4, 4), or None
+        The scope's tracked pose paired with the frame (mm; None when the scope was not seen).
+    image : numpy.ndarray, shape (H, W) or (H, W, 3), or None
+        The frame's image as the video source gave it (not copied: a caller that keeps many statuses
+        should drop it, e.g. ``dataclasses.replace(status, image=None)``).
+    image_points : numpy.ndarray, shape (N, 2), or None
+        The pattern points detected in the frame (px), also when too few for a view; None when the
+        detection did not run or found nothing.
     """
 
     frame_index: int
@@ -141,6 +149,9 @@ class FrameStatus:
     accepted: bool
     n_views: int
     view: ViewStatus | None
+    T_tracker_scope: np.ndarray | None = None
+    image: np.ndarray | None = None
+    image_points: np.ndarray | None = None
 
     @property
     def stop(self) -> bool:

@@ -1211,6 +1211,23 @@ def test_a_passive_tool_tracker_without_rom_files_refuses_to_start(device):
     assert src.tracker is None and dev.stats.commands["BX"] == 0  # closed, nothing polled
 
 
+def test_a_tool_option_names_the_tool_and_its_rom_checked_before_anything_connects(tmp_path):
+    from endolab.sim.ndi_device.codec import make_rom, parse_rom
+
+    rom = make_rom([[0.0, 0.0, 0.0], [50.0, 0.0, 0.0], [0.0, 40.0, 0.0]], part_number="SCOPE-1")
+    (tmp_path / "scope.rom").write_bytes(rom)
+    spec = ToolSpec.parse(f"scope={tmp_path / 'scope.rom'}")
+    assert spec.name == "scope" and parse_rom(spec.rom_bytes()).part_number.strip() == "SCOPE-1"
+    assert ToolSpec.parse("probe") == ToolSpec("probe")  # a wired tool: no .rom
+    (tmp_path / "text.rom").write_text("not a tool definition\n")
+    with pytest.raises(InputError, match="is not an NDI tool definition file"):
+        ToolSpec.parse(f"scope={tmp_path / 'text.rom'}")
+    with pytest.raises(InputError, match="cannot read its tool definition file"):
+        ToolSpec.parse(f"scope={tmp_path / 'none.rom'}")
+    with pytest.raises(InputError, match="NAME=FILE.rom"):
+        ToolSpec.parse("=scope.rom")
+
+
 @pytest.mark.slow  # the emulator in a separate process
 def test_a_recording_goes_on_through_error04_and_five_missed_replies(tmp_path):
     from endolab.acquire import EmulatedTrackerSource, record_session

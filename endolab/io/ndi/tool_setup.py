@@ -43,6 +43,25 @@ class ToolSpec:
     rom: bytes | str | Path | None = None
     priority: str = "D"
 
+    @classmethod
+    def parse(cls, text: str) -> ToolSpec:
+        """A tool from ``"NAME=FILE.rom"`` (a passive or wireless tool) or ``"NAME"`` (a wired one).
+
+        The form of the command line's ``--tool`` option; the ``.rom`` file is read and checked here,
+        before anything connects.
+
+        Raises
+        ------
+        InputError
+            ``text`` has no name, or its ``.rom`` file cannot be read or is not a tool definition.
+        """
+        name, _, rom = str(text).partition("=")
+        if not name.strip():
+            raise InputError(f"a tool is 'NAME=FILE.rom' or 'NAME' (e.g. 'scope=scope.rom'); got {text!r}")
+        spec = cls(name.strip(), rom=rom.strip() or None)
+        spec.rom_bytes()
+        return spec
+
     def rom_bytes(self) -> bytes | None:
         """The tool definition's bytes (None for a wired tool).
 

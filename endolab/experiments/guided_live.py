@@ -25,14 +25,14 @@ hand is simulated on the scene of :mod:`endolab.experiments.guided_acquisition`:
   away from the board mid-move).
 
 Everything is deterministic for a seed (the emulator's samples depend on the frame index, the user's
-and the camera's generators on the seed). :func:`live_session` runs one session, :func:`live_comparison`
-both users over seeds.
+and the camera's generators on the seed). :func:`live_session` runs one session, :func:`live_steps_table`
+and :func:`live_summary` set it against the truth, :func:`live_comparison` runs both users over seeds.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pandas as pd
@@ -67,6 +67,9 @@ __all__ = [
     "first_pose",
     "LiveSession",
     "live_session",
+    "achieved_tip_mm",
+    "live_steps_table",
+    "live_summary",
     "live_comparison",
 ]
 
@@ -231,6 +234,7 @@ def live_session(
     tolerance_mm: float = TOLERANCE_MM,
     max_views: int = MAX_POSES,
     move_s: float = MOVE_S,
+    on_status=None,
 ) -> LiveSession:
     """The live loop with a simulated guided or random user, through the emulator and a rendered video.
 
@@ -243,21 +247,29 @@ def live_session(
         The loop's stop (:func:`~endolab.acquire.guided_hand_eye.calibrate_hand_eye_guided`).
     move_s : float
         How long each move takes (s).
+    on_status : callable(FrameStatus), optional
+        Also called on every frame, before the simulated user reacts (e.g. a
+        :class:`~endolab.plotting.guided_live.LiveGuidanceView`); it gets the frame's image.
 
     Returns
     -------
     LiveSession
+        Its ``statuses`` without their images (a session renders hundreds of frames).
     """
     if strategy not in STRATEGIES:
         raise InputError(f"strategy must be one of {STRATEGIES}; got {strategy!r}")
+    if on_status is not None and not callable(on_status):
+        raise InputError(f"on_status must be a callable taking a FrameStatus, or None; got {on_status!r}")
     hand, camera, user = Hand(first_pose(seed), move_s), Camera(seed), np.random.default_rng([seed, 4])
     statuses: list = []
     with EmulatedTrackerSource("spectra", scenario=emulator_scenario(seed)) as tracker:
         scene = _Scene(tracker, hand, camera)
         react = SimulatedUser(strategy, hand, user)
 
-        def on_status(s) -> None:
-            statuses.append(s)
+        def each_frame(s) -> None:
+            statuses.append(replace(s, image=None))
+            if on_status is not None:
+                on_status(s)
             react(s)
 
         with SimulatedVideoSource(scene.render, fps=FPS, realtime=False, n_frames=100 * max_views) as video:
@@ -269,11 +281,90 @@ def live_session(
                 SCOPE.camera,
                 tolerance_mm,
                 max_views,
-                on_status,
+                each_frame,
                 frame_time_s=lambda f: f.index / FPS,  # scene time: the emulator was advanced to it
                 pose_time_s=lambda f: scene.t_s,
             )
     return LiveSession(run, statuses, hand)
+
+
+def achieved_tip_mm(view) -> float:
+    """The achieved tip error of a view's estimate: ``|t_est - t_true|`` of ``T_scope_cam`` (mm).
+
+    Parameters
+    ----------
+    view : ViewStatus
+        The loop's status after a view (:class:`~endolab.acquire.guided_status.ViewStatus`).
+
+    Returns
+    -------
+    float
+        Against the scene's true ``T_scope_cam`` (the camera centre is the tip); NaN before the first
+        estimate. The ``achieved_tip_mm`` of :class:`~endolab.plotting.guided_live.LiveGuidanceView`.
+    """
+    if view.T_scope_cam is None:
+        return math.nan
+    return float(se3.trans_err_mm(view.T_scope_cam, _truth()[0]))
+
+
+def live_steps_table(session: LiveSession) -> pd.DataFrame:
+    """A session view by view, against the truth: what the user read after each view, and how far off it was.
+
+    Parameters
+    ----------
+    session : LiveSession
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per view: ``n_poses`` (views so far), ``t_s`` (the view's scene time, s),
+        ``predicted_tip_mm``, ``achieved_tip_mm`` (``|t_est - t_true|`` of that view's estimate of
+        ``T_scope_cam``, mm; NaN before the first estimate), ``residual_rms_mm`` (the consistency
+        residual, the proxy without the truth) and ``instruction``; the columns
+        :func:`~endolab.plotting.guidance.plot_error_history` draws.
+    """
+    rows = []
+    for v, h in zip(session.run.views, session.run.history, strict=True):
+        rows.append(
+            {
+                "n_poses": h.n_views,
+                "t_s": v.t_s,
+                "predicted_tip_mm": h.predicted_tip_mm,
+                "achieved_tip_mm": achieved_tip_mm(h),
+                "residual_rms_mm": h.residual_rms_mm,
+                "instruction": h.instruction,
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def live_summary(session: LiveSession) -> dict:
+    """A session's result against the truth.
+
+    Parameters
+    ----------
+    session : LiveSession
+
+    Returns
+    -------
+    dict
+        ``n_views``, ``n_frames``, ``scene_s`` (the session's length in scene time, s), ``reached``,
+        ``predicted_tip_mm`` at the stop and ``achieved_tip_mm`` (``|t_est - t_true|`` of the result's
+        ``T_scope_cam``, mm), ``predicted_rot_deg`` (the bound's RMS rotation error) and
+        ``achieved_rot_deg``.
+    """
+    X, _ = _truth()
+    run = session.run
+    return {
+        "n_views": len(run.views),
+        "n_frames": len(session.statuses),
+        "scene_s": session.statuses[-1].t_s,
+        "reached": run.reached,
+        "predicted_tip_mm": run.history[-1].predicted_tip_mm,
+        "achieved_tip_mm": float(se3.trans_err_mm(run.result.T_scope_cam, X)),
+        "predicted_rot_deg": float(run.bound["rmse_T_scope_cam_rot_deg"]),
+        "achieved_rot_deg": float(se3.rot_err_deg(run.result.T_scope_cam, X)),
+    }
 
 
 def live_comparison(seeds, *, tolerance_mm: float = TOLERANCE_MM) -> pd.DataFrame:
@@ -282,25 +373,11 @@ def live_comparison(seeds, *, tolerance_mm: float = TOLERANCE_MM) -> pd.DataFram
     Returns
     -------
     pandas.DataFrame
-        One row per (seed, strategy): ``n_views``, ``n_frames``, ``scene_s`` (the session's length in
-        scene time, s), ``reached``, ``predicted_tip_mm`` and ``achieved_tip_mm`` (``|t_est - t_true|``
-        of ``T_scope_cam``, mm) at the stop.
+        One row per (seed, strategy): ``seed``, ``strategy`` and :func:`live_summary`.
     """
-    X, _ = _truth()
     rows = []
     for seed in seeds:
         for strategy in STRATEGIES:
             s = live_session(strategy, int(seed), tolerance_mm=tolerance_mm)
-            rows.append(
-                {
-                    "seed": int(seed),
-                    "strategy": strategy,
-                    "n_views": len(s.run.views),
-                    "n_frames": len(s.statuses),
-                    "scene_s": s.statuses[-1].t_s,
-                    "reached": s.run.reached,
-                    "predicted_tip_mm": s.run.history[-1].predicted_tip_mm,
-                    "achieved_tip_mm": float(se3.trans_err_mm(s.run.result.T_scope_cam, X)),
-                }
-            )
+            rows.append({"seed": int(seed), "strategy": strategy, **live_summary(s)})
     return pd.DataFrame(rows)

@@ -8,6 +8,8 @@ Plotting draws what it is given and never computes results (DESIGN.md section 2)
 - :mod:`.images` — :func:`plot_image`, :func:`plot_detection`, :func:`plot_distortion`.
 - :mod:`.scene` — :class:`Scene`: frames, tools, tracker volume, boards, endoscopes in 3-D (pyvista,
   imported only when first used).
+- :mod:`.guidance` — a guided acquisition's error history and poses in 3-D; :mod:`.guided_live` —
+  :class:`~endolab.plotting.guided_live.LiveGuidanceView`, the live display of a guided session.
 - :mod:`.display` — :func:`off_screen`: whether scenes render off-screen in this process, and the
   quiet headless VTK window.
 """

@@ -37,7 +37,8 @@ def plot_error_history(
     Parameters
     ----------
     steps : pandas.DataFrame or mapping of columns
-        ``n_poses``, ``predicted_tip_mm`` and ``achieved_tip_mm`` (NaN where not solved), e.g.
+        ``n_poses``, ``predicted_tip_mm`` and ``achieved_tip_mm`` (NaN where not solved or not known:
+        without a finite one the achieved line is left out), e.g.
         :func:`endolab.experiments.guided_acquisition.steps_table`.
     tolerance_mm : float
         The stopping tolerance, drawn as a horizontal line.
@@ -67,15 +68,16 @@ def plot_error_history(
         label=f"{prefix}predicted (CRLB at the estimate)",
     )[0]
     ok = np.isfinite(ach)
-    ax.plot(
-        n[ok],
-        ach[ok],
-        "--s",
-        ms=4,
-        color=line.get_color(),
-        alpha=0.7,
-        label=f"{prefix}achieved (against the truth)",
-    )
+    if ok.any():  # a live session without a truth has none
+        ax.plot(
+            n[ok],
+            ach[ok],
+            "--s",
+            ms=4,
+            color=line.get_color(),
+            alpha=0.7,
+            label=f"{prefix}achieved (against the truth)",
+        )
     if not any(t.get_label() == "tolerance" for t in ax.get_lines()):
         ax.axhline(tol, color=OKABE_ITO["vermillion"], lw=1.2, ls=":", label="tolerance")
     ax.set_yscale("log")

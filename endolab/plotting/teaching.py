@@ -345,8 +345,7 @@ def slider(draw, *args, live: bool = True, defaults=None, **choices):
 
     Each choice is a sequence of the values the slider steps through (results computed beforehand,
     so moving a slider only redraws). When ``live`` is False, or ipywidgets is missing, or no
-    Jupyter kernel is running, the default state is drawn once instead: that is what CI and the
-    FAST mode see.
+    Jupyter kernel is running (a script, the test suite), the default state is drawn once instead.
 
     Parameters
     ----------

@@ -4,10 +4,15 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
 NOTEBOOKS := $(sort $(wildcard notebooks/[0-9]*.ipynb))
+# The headless targets draw without a screen; make lab (a user's JupyterLab) unsets both for its kernels.
 export MPLBACKEND := Agg
 export PYVISTA_OFF_SCREEN := true
+# Debian's Chromium, which make test-browser drives through Playwright (it downloads no browser itself)
+CHROMIUM := /usr/bin/chromium
+# JupyterLab refuses to start as root (containers, CI) unless told
+ALLOW_ROOT = $(if $(filter 0,$(shell id -u)),--allow-root)
 
-.PHONY: help venv lint test test-fast test-opencv4 fuzz reproduce lab bench clean
+.PHONY: help venv lint test test-fast test-browser test-opencv4 fuzz reproduce lab bench clean
 
 help:  ## list the targets
 	@grep -E '^[a-z0-9-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-13s %s\n", $$1, $$2}'
@@ -45,6 +50,19 @@ test: $(STAMP)  ## the whole suite (FAST mode): stage 1 = test-fast, then stage 
 test-fast: $(STAMP)  ## stage 1 only: every test not marked slow, the loop to run while developing
 	$(PYTEST) tests -m "not slow" -q
 
+# Notebooks 00 and 03 (FAST mode) in JupyterLab in headless Chromium, through the UI: Run All Cells, no
+# error, a slider moved, each interactive 3-D scene turned (tests/browser). Screenshots go to a temporary
+# folder; a failure prints their paths, the browser console and the server log. SIGINT at 300 s lets
+# pytest stop the server on the way out.
+test-browser: $(STAMP) $(CHROMIUM)  ## notebooks 00 and 03 run in JupyterLab in headless Chromium: no error, a slider moved, 3-D turned (~1 min)
+	timeout --signal=INT --kill-after=30 300 env $(PYTEST) tests/browser -v -s
+
+$(CHROMIUM):
+	@echo "$(CHROMIUM) is missing: installing Debian's chromium package"
+	@{ $(if $(filter 0,$(shell id -u)),,sudo -n) sh -c 'apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium'; } \
+	  || { echo "make test-browser: could not install Debian's chromium (the reason is above); install it (apt-get install chromium, as root) and run again"; exit 1; }
+	@test -x $@ || { echo "make test-browser: the chromium package did not install $@"; exit 1; }
+
 # The fuzz targets (pytest -m fuzz) run a few hundred cases each in make test; here many more, derandomized
 # like there. ENDOLAB_FUZZ_EXAMPLES=N make fuzz sets the cases per target.
 fuzz: $(STAMP)  ## the hypothesis fuzz targets with 10 000 cases each (ENDOLAB_FUZZ_EXAMPLES to change), with statistics
@@ -59,8 +77,8 @@ test-opencv4:  ## the suite (without notebooks) against OpenCV 4.x in .venv-cv4,
 reproduce: $(STAMP)  ## execute every notebook headless (full mode), writing figures/ (studies run afresh in a temp store)
 	ENDOLAB_STUDIES_DIR=$${ENDOLAB_STUDIES_DIR:-$$(mktemp -d)} $(PY) -m endolab.reproduce $(NOTEBOOKS)
 
-lab: $(STAMP)  ## JupyterLab on notebooks/
-	$(VENV)/bin/jupyter lab notebooks
+lab: $(STAMP)  ## JupyterLab on notebooks/, on 127.0.0.1 (inline figures; --allow-root when run as root)
+	env -u MPLBACKEND -u PYVISTA_OFF_SCREEN $(VENV)/bin/jupyter lab --ServerApp.ip=127.0.0.1 $(ALLOW_ROOT) notebooks
 
 bench: $(STAMP)  ## benchmarks, side by side with OpenCV where it applies
 	$(PY) -m benchmarks

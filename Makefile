@@ -54,7 +54,7 @@ test-fast: $(STAMP)  ## stage 1 only: every test not marked slow, the loop to ru
 # error, a slider moved, each interactive 3-D scene turned (tests/browser). Screenshots go to a temporary
 # folder; a failure prints their paths, the browser console and the server log. SIGINT at 300 s lets
 # pytest stop the server on the way out.
-test-browser: $(STAMP) $(CHROMIUM)  ## notebooks 00 and 03 run in JupyterLab in headless Chromium: no error, a slider moved, 3-D turned (~1 min)
+test-browser: $(STAMP) $(CHROMIUM)  ## notebooks 00 and 03 run in JupyterLab in headless Chromium: no error, a slider moved, 3-D turned (~40 s)
 	timeout --signal=INT --kill-after=30 300 env $(PYTEST) tests/browser -v -s
 
 $(CHROMIUM):

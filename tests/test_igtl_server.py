@@ -59,7 +59,9 @@ def test_endolabs_client_gets_v2_with_plus_status_and_a_status_reply(rng, tol):
             server.send_transform("T_tracker_cam", T, message_id=5)
             server.send_transform("T_tracker_cam", T, status="OUT_OF_VIEW", message_id=6)
             ok, lost = tracker.poll(), tracker.poll()
-        events = server.drain_events()
+        events = []  # the server sees the client go a moment after it closed
+        gone = lambda: events.extend(server.drain_events()) or "client_gone" in [e["type"] for e in events]  # noqa: E731
+        assert _wait(gone)
     assert tracker.client is None and tracker.link.client is None
     assert ok.state == ("OK",) and ok.frame[0] == 5 and se3.trans_err_mm(ok.pose("cam"), T) < tol.bx_trans_mm
     assert lost.state == ("MISSING",) and lost.frame[0] == 6 and np.isnan(lost.pose("cam")).all()

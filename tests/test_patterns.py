@@ -364,13 +364,20 @@ def test_partial_chessboard_labels_are_the_truth_up_to_a_lattice_symmetry(scope_
 def test_sb_sub_lattice_labelling_is_repaired():
     """On this view OpenCV 4.8 and 5.1 SB (LARGER | EXHAUSTIVE, half resolution) return a sub-lattice (every
     cell striped); the lattice check rejects it and the repaired, grown grid is the truth (whatever SB
-    does on other OpenCV versions)."""
+    does on other OpenCV versions). SB runs on one OpenCV thread here: under load its parallel search
+    once returned another grid (125 corners, no repairable basis), so its result is not a function of the
+    image alone when threads race."""
     b = Chessboard(39, 39, 3.2)
     T = pose_looking_at(b, (30, 10, 20), 80.0)
     img = render_pattern(
         b, RADTAN, T, fov_circle=FOV, blur_sigma_px=0.8, noise_sigma_dn=2.0, rng=np.random.default_rng(3)
     )
-    det = b.detect(img, seed="sb")
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        det = b.detect(img, seed="sb")
+    finally:
+        cv2.setNumThreads(threads)
     _, misfit, dist = lattice_map(det, truth_px(b, T, RADTAN), b.inner_cols)
     assert misfit < 1e-9 and dist < 0.5
     if cv2.__version__.startswith(("4.8", "5.1")):  # both mislabel this view (checked)

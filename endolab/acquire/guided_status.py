@@ -127,6 +127,14 @@ class FrameStatus:
     n_views : int
     view : ViewStatus or None
         The status after the latest view (None before the first).
+    T_tracker_scope : numpy.ndarray, shape (4, 4), or None
+        The scope's tracked pose paired with the frame (mm; None when the scope was not seen).
+    image : numpy.ndarray, shape (H, W) or (H, W, 3), or None
+        The frame's image as the video source gave it (not copied: a caller that keeps many statuses
+        should drop it, e.g. ``dataclasses.replace(status, image=None)``).
+    image_points : numpy.ndarray, shape (N, 2), or None
+        The pattern points detected in the frame (px), also when too few for a view; None when the
+        detection did not run or found nothing.
     """
 
     frame_index: int
@@ -141,6 +149,9 @@ class FrameStatus:
     accepted: bool
     n_views: int
     view: ViewStatus | None
+    T_tracker_scope: np.ndarray | None = None
+    image: np.ndarray | None = None
+    image_points: np.ndarray | None = None
 
     @property
     def stop(self) -> bool:
@@ -181,8 +192,8 @@ def status_line(record: FrameStatus, width: int | None = None) -> str:
     Returns
     -------
     str
-        E.g. ``"7 views | predicted 0.214 mm (tolerance 0.125) | residual 0.08 mm | next: tilt about
-        ... | hold still 0.2/0.5 s"``; no newline.
+        E.g. ``"7 views | predicted 0.214 mm (tolerance 0.125) | residual 0.08 mm | hold still 0.2/0.5 s
+        | next: tilt about ..."``; no newline.
     """
     v = record.view
     parts = [f"{record.n_views} view{'s' if record.n_views != 1 else ''}"]
@@ -190,10 +201,10 @@ def status_line(record: FrameStatus, width: int | None = None) -> str:
         parts.append(f"predicted {v.predicted_tip_mm:.3f} mm (tolerance {v.tolerance_mm:g})")
     if v is not None and math.isfinite(v.residual_rms_mm):
         parts.append(f"residual {v.residual_rms_mm:.2f} mm")
+    if v is None or not v.stop:
+        parts.append(record.detail)  # the frame's state first: a cut line keeps it
     if v is not None:
         parts.append(v.instruction if v.stop else f"next: {v.instruction}")
-    if v is None or not v.stop:
-        parts.append(record.detail)
     line = " | ".join(parts)
     if width is not None and len(line) > width:
         line = line[: max(int(width) - 3, 0)] + "..."

@@ -165,8 +165,7 @@ def replays_a_file(tracker, video) -> bool:
 
 def check_file_limits(args) -> None:
     """``--plus-file`` is read whole: refuse the options that limit a live recording."""
-    given = [f"--{k}" for k in ("duration", "polls", "views") if getattr(args, k, None) is not None] + (
-        ["--wire"] if getattr(args, "wire", False) else []
-    )
+    given = [f"--{k}" for k in ("duration", "polls", "views") if getattr(args, k, None) is not None]
+    given += [f"--{k}" for k in ("wire", "guide") if getattr(args, k, False)]
     if given:
         raise InputError(f"--plus-file records every frame of the file: drop {', '.join(given)}")

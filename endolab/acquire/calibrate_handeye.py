@@ -76,7 +76,10 @@ SETUP_METHODS = {
 }
 
 
-def check_setup(setup: str, method: str | None, has_board: bool) -> str:
+_BOARD_POSES = "--board-poses PATH (T_tracker_gridmarker per view, in the order of the other poses)"
+
+
+def check_setup(setup: str, method: str | None, has_board: bool, *, board_option: str = _BOARD_POSES) -> str:
     """Check a set-up, its method and whether board poses are given, before any work.
 
     Parameters
@@ -88,6 +91,8 @@ def check_setup(setup: str, method: str | None, has_board: bool) -> str:
     has_board : bool
         Whether the board marker's poses are given: required by ``tracked-board`` and
         ``moving-board``, refused by ``moving-scope`` (a board given there is a forgotten ``--setup``).
+    board_option : str
+        Where the board's poses come from, as the message asks for them (``--board-poses PATH ...``).
 
     Returns
     -------
@@ -103,13 +108,13 @@ def check_setup(setup: str, method: str | None, has_board: bool) -> str:
         raise InputError(f"--setup must be one of {', '.join(HAND_EYE_SETUPS)}; got {setup!r}")
     if setup == "moving-scope" and has_board:
         raise InputError(
-            "board poses were given but --setup is moving-scope (AX = XB, the pattern untracked); pass "
-            "--setup tracked-board (the board still) or moving-board (the board moved), or drop them"
+            f"a tracked board was given ({board_option.split()[0]}) but --setup is moving-scope (AX = XB, "
+            "the pattern untracked); pass --setup tracked-board (the board still) or moving-board (the "
+            "board moved), or drop it"
         )
     if setup != "moving-scope" and not has_board:
         raise InputError(
-            f"--setup {setup} ({_EQUATION[setup]}) needs the board marker's poses: --board-poses PATH "
-            "(T_tracker_gridmarker per view, in the order of the other poses)"
+            f"--setup {setup} ({_EQUATION[setup]}) needs the board marker's poses: {board_option}"
         )
     if method is None:
         return DEFAULT_METHODS[setup]

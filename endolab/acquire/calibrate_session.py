@@ -10,7 +10,9 @@ camera            pattern detected, distinct by    :func:`.calibrate.calibrate_c
                   image
 hand-eye          scope still, distinct by pose,   :func:`.calibrate_images.pose_detections` (PnP
                   pattern detected (absolute ids)  with ``camera``), then
-                                                   :func:`.calibrate_images.calibrate_hand_eye_posed`
+                  (a tracked board: both tools     :func:`.calibrate_images.calibrate_hand_eye_posed`
+                  tracked; the moving body still   in the set-up (AX = XB, AX = YB, AX = BYC)
+                  and distinct)
 stereo            pattern in both images of a      :func:`.calibrate_stereo.calibrate_stereo_views`
                   pair, distinct by image
 single-image      the frame with most corners      :func:`.calibrate_sic.calibrate_single_image_detection`
@@ -43,6 +45,7 @@ __all__ = [
     "StereoDotDetector",
     "ViewSelection",
     "calibrate_camera_session",
+    "check_session_setup",
     "calibrate_hand_eye_session",
     "calibrate_stereo_session",
     "calibrate_single_image_session",
@@ -150,6 +153,8 @@ class ViewSelection:
         One camera's frames hold both images of a stereo pair.
     tool, dev : str
         Tracked procedures: the tool (``--tool``; the only one tracked by default) and its tracker.
+    board_tool : str, optional
+        Hand-eye with a tracked board: the board marker's tool (``--board-tool``).
     criteria : ViewCriteria, optional
     progress : callable(i, n, label), optional
     """
@@ -160,6 +165,7 @@ class ViewSelection:
     dev: str = "ndi0"
     criteria: ViewCriteria | None = None
     progress: object = None
+    board_tool: str | None = None
 
 
 def _pick(
@@ -170,6 +176,8 @@ def _pick(
     s = open_session(session)
     cams = session_cameras(s, sel.cam, stereo=stereo, split=sel.split)
     opts = {"tool": sel.tool, "dev": sel.dev, "criteria": sel.criteria, "progress": sel.progress}
+    if sel.board_tool is not None:
+        opts["board_tool"] = sel.board_tool
     return select_views(s, detector, cams=cams, split=sel.split, tracked=tracked, **opts, **rules)
 
 
@@ -212,6 +220,17 @@ def calibrate_camera_session(
     return _with_session(run, views)
 
 
+def check_session_setup(setup: str, method: str | None, board_tool: str | None) -> str:
+    """:func:`~endolab.acquire.calibrate_handeye.check_setup` for a session or a live recording, whose
+    tracked board is its tool ``board_tool`` (``--board-tool``; None: no board): returns the method,
+    or raises :class:`~endolab.errors.InputError` naming ``--setup``, ``--board-tool`` or ``--method``.
+    """
+    from .calibrate_handeye import check_setup
+
+    where = "--board-tool NAME (its tool in the session; NAME=ROM with --url)"
+    return check_setup(setup, method, board_tool is not None, board_option=where)
+
+
 def calibrate_hand_eye_session(
     session,
     pattern,
@@ -219,10 +238,20 @@ def calibrate_hand_eye_session(
     method: str | None = None,
     select: ViewSelection | None = None,
     *,
+    setup: str = "moving-scope",
     tracker_sigma: tuple[float, float] = (0.25, 0.005),
     camera_sigma: tuple[float, float] = (0.5, 0.005),
+    still_tol: tuple[float, float] | None = None,
 ) -> CalibrationRun:
-    """Hand-eye calibration (AX = XB) from a session's scope poses and video, the pattern still.
+    """Hand-eye calibration from a session's tracked poses and video, in one of paper 001's set-ups.
+
+    ``moving-scope`` (AX = XB): the scope's tool moved, the pattern still and untracked; the views are
+    the scope still and distinct. ``tracked-board`` (AX = YB) and ``moving-board`` (AX = BYC): the
+    board marker is tracked too (``select.board_tool``); a view needs both tools' poses at its time,
+    and the body that moves -- the scope (tracked-board), the board relative to the scope
+    (moving-board) -- still and distinct (:func:`endolab.acquire.view_rules.frame_poses`). Both poses,
+    interpolated at the frame's time, are paired with the pattern's PnP pose; the still body's check
+    of :func:`~endolab.acquire.calibrate_handeye.calibrate_hand_eye_poses` then applies.
 
     Parameters
     ----------
@@ -231,21 +260,24 @@ def calibrate_hand_eye_session(
         Posed by PnP in each view; its ids must be absolute (a ChArUco board, or a whole chessboard).
     camera : endolab.camera.CameraModel
         The scope camera's calibration (``--camera``).
-    method, tracker_sigma, camera_sigma
-        As :func:`endolab.acquire.calibrate_images.calibrate_hand_eye_images` (the moving-scope set-up,
-        AX = XB; ``method`` None: its default).
+    method : str, optional
+        A closed form of the set-up (None: its default).
     select : ViewSelection, optional
-        The camera, the scope's tool and its tracker, the rules.
+        The camera, the scope's tool (and the board's, ``board_tool``), the tracker, the rules.
+    setup : {"moving-scope", "tracked-board", "moving-board"}
+    tracker_sigma, camera_sigma, still_tol
+        As :func:`endolab.acquire.calibrate_handeye.calibrate_hand_eye_poses`.
 
     Returns
     -------
     CalibrationRun
-        ``T_scope_cam`` and ``T_tracker_grid``.
+        ``T_scope_cam`` and the set-up's ``T_tracker_grid`` / ``T_gridmarker_grid``.
 
     Raises
     ------
     InputError
-        Not a session, no such camera or tool, fewer than 3 still, distinct views with the pattern.
+        Not a session, no such camera or tool, the set-up and ``board_tool`` do not agree, fewer than 3
+        still, distinct views with the pattern (and both tools), the still body moved.
     DetectionError
         The pattern in no frame scanned, or posed in none.
     DegenerateInputError
@@ -253,21 +285,32 @@ def calibrate_hand_eye_session(
     """
     from .calibrate_images import calibrate_hand_eye_posed, pose_detections
 
+    sel = select or ViewSelection()
+    method = check_session_setup(setup, method, sel.board_tool)
     detector = PatternDetector(pattern, absolute=True)
-    views = _pick(session, detector, select, tracked=True, min_views=3, needed_for="a hand-eye calibration")
+    rules = {"min_views": 3, "needed_for": "a hand-eye calibration", "board_moves": setup == "moving-board"}
+    views = _pick(session, detector, sel, tracked=True, **rules)
     where = f"views of session {views.session}"
     poses = pose_detections(_found(views), camera, where=where)
-    sigmas = {"tracker_sigma": tracker_sigma, "camera_sigma": camera_sigma}
-    run = calibrate_hand_eye_posed(_scope(views), poses, pattern, method, where, **sigmas)
+    board = None if views.board_tool is None else _tool_poses(views, views.T_tracker_board, views.board_tool)
+    opts = {"tracker_sigma": tracker_sigma, "camera_sigma": camera_sigma, "still_tol": still_tol}
+    run = calibrate_hand_eye_posed(
+        _scope(views), poses, pattern, method, where, board=board, setup=setup, **opts
+    )
     return _with_session(run, views)
 
 
 def _scope(views: SessionViews):
     """The tracked tool's poses at the views, as a pose file's."""
+    return _tool_poses(views, views.T_tracker_tool, views.tool)
+
+
+def _tool_poses(views: SessionViews, T, name: str):
+    """A tool's poses ``T`` (V, 4, 4) at the views, as a pose file's."""
     from ..io.calibration_inputs import ToolPoses
 
     t = views.t_s - views.t_s[0]
-    return ToolPoses(views.T_tracker_tool, t, views.tool, (views.tool,), "session")
+    return ToolPoses(T, t, name, (name,), "session")
 
 
 def calibrate_stereo_session(

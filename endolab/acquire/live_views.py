@@ -2,7 +2,8 @@
 
 :class:`LiveViewCounter` receives the recording's tracker polls and video frames (the ``on_poll`` and
 ``on_video`` taps of :func:`endolab.acquire.record_session`) and judges each frame with the rules the
-recorded session will be read with (:class:`~endolab.acquire.view_rules.ViewPicker`), on its own
+recorded session will be read with (:class:`~endolab.acquire.view_rules.ViewPicker`, the poses and
+motion of :func:`~endolab.acquire.view_rules.frame_poses`; with a tracked board, both tools'), on its own
 thread, so that neither the poll loop nor the camera waits for a detector. A frame is judged once the
 tracker has samples ``still_window_s + max_gap_s`` past it (its stillness window is complete), oldest
 first; when the detector falls behind, the oldest frames waiting are dropped (a view lasts much longer
@@ -18,8 +19,7 @@ import threading
 
 import numpy as np
 
-from .align import align_poses_to_frames
-from .view_rules import ViewCriteria, ViewPicker, pose_motion
+from .view_rules import ViewCriteria, ViewPicker, frame_poses
 
 __all__ = ["LiveViewCounter"]
 
@@ -46,16 +46,32 @@ class LiveViewCounter:
     tracked : bool
         Judge frames by the tool's pose too.
     tool : str, optional
-        The tracked tool; default: the first tool the tracker reports.
+        The tracked tool; default: the first tool the tracker reports (other than ``board_tool``).
+    board_tool : str, optional
+        Tracked: a tracked board's tool, whose pose a view needs too.
+    board_moves : bool
+        With ``board_tool``: judge the board relative to the tool, not the tool (the board moved).
     """
 
     def __init__(
-        self, detect, criteria: ViewCriteria, *, target: int, stop, cams, split=None, tracked=False, tool=None
+        self,
+        detect,
+        criteria: ViewCriteria,
+        *,
+        target: int,
+        stop,
+        cams,
+        split=None,
+        tracked=False,
+        tool=None,
+        board_tool=None,
+        board_moves=False,
     ):
         self.picker = ViewPicker(detect, criteria, tracked)
         self.target, self.stop, self.cams, self.split = int(target), stop, tuple(cams), split
-        self.tracked, self.tool = tracked, tool
-        self._samples = collections.deque()
+        self.tracked, self.tool, self.board_tool, self.board_moves = tracked, tool, board_tool, board_moves
+        # per tool (the tool, then the board), its samples (t_s, T_tracker_tool)
+        self._samples = [collections.deque() for _ in range(1 if board_tool is None else 2)]
         self._pending = collections.deque(maxlen=_WAITING)
         self._cond = threading.Condition()
         self._done = False
@@ -69,18 +85,20 @@ class LiveViewCounter:
         return len(self.picker.kept)
 
     def on_poll(self, frame) -> None:
-        """The recording's tracker tap: keep the tool's sample."""
+        """The recording's tracker tap: keep the tool's (and the board's) sample."""
         if not self.tracked:
             return
-        if self.tool is None and len(frame.tools):
-            self.tool = frame.tools[0]
-        if self.tool not in frame.tools or frame.dup[frame.index(self.tool)]:
-            return
+        if self.tool is None:
+            others = [n for n in frame.tools if n != self.board_tool]
+            self.tool = others[0] if others else None
+        t = frame.t_rx_ns * 1e-9
         with self._cond:
-            t = frame.t_rx_ns * 1e-9
-            self._samples.append((t, frame.pose(self.tool)))
-            while self._samples and self._samples[0][0] < t - _TRACK_S:
-                self._samples.popleft()
+            for name, samples in zip((self.tool, self.board_tool), self._samples, strict=False):
+                if name not in frame.tools or frame.dup[frame.index(name)]:
+                    continue
+                samples.append((t, frame.pose(name)))
+                while samples and samples[0][0] < t - _TRACK_S:
+                    samples.popleft()
             self._cond.notify()
 
     def on_video(self, views) -> None:
@@ -107,7 +125,7 @@ class LiveViewCounter:
             return True
         c = self.picker.criteria
         t = self._pending[0][0].t_grab_ns * 1e-9
-        return bool(self._samples) and self._samples[-1][0] >= t + c.still_window_s + c.max_gap_s
+        return all(s and s[-1][0] >= t + c.still_window_s + c.max_gap_s for s in self._samples)
 
     def _run(self) -> None:
         try:
@@ -118,7 +136,7 @@ class LiveViewCounter:
                     if self._done:
                         return
                     frames = self._pending.popleft()
-                    samples = list(self._samples)
+                    samples = [list(s) for s in self._samples]
                 self._judge(frames, samples)
                 if self.n_views >= self.target:
                     self.stop.set()
@@ -141,10 +159,7 @@ class LiveViewCounter:
         if not self.tracked:
             self.picker.offer(t, label, images)
             return
-        c = self.picker.criteria
-        ts = np.array([s[0] for s in samples])
-        T = np.stack([s[1] for s in samples])
-        a = align_poses_to_frames(ts, T, [t], max_gap_s=c.max_gap_s)
-        motion = pose_motion(ts, T, [t], window_s=c.still_window_s, max_gap_s=c.max_gap_s)
-        pose = a.T[0] if a.valid[0] else None
-        self.picker.offer(t, label, images, pose, (motion[0][0], motion[1][0]), a.nearest_dt_s[0])
+        tracks = [(np.array([s[0] for s in tool]), np.stack([s[1] for s in tool])) for tool in samples]
+        fp = frame_poses(tracks, [t], self.picker.criteria, board_moves=self.board_moves)
+        motion = (float(fp.motion_mm[0]), float(fp.motion_deg[0]))
+        self.picker.offer(t, label, images, fp.T_judged[0], motion, fp.offset_s[0], poses=fp.T[0])

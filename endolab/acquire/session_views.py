@@ -6,7 +6,9 @@ through the rules of :mod:`endolab.acquire.view_rules` (:class:`~endolab.acquire
 the tracked tool's pose at each frame's time comes from
 :func:`~endolab.acquire.align.align_poses_to_frames` (interpolated between the two OK samples around
 the frame, no further apart than ``max_gap_s``; never bridged over a dropout), its stillness from
-:func:`~endolab.acquire.view_rules.pose_motion`. Every frame not used is counted by reason, and the
+:func:`~endolab.acquire.view_rules.pose_motion`; with a tracked board, both tools' poses, and the
+stillness of the body that moves (:func:`~endolab.acquire.view_rules.frame_poses`). Every frame not
+used is counted by reason, and the
 session's stream timing (:func:`~endolab.acquire.align.measure_alignment`) and each view's distance to
 its nearest tracker sample are reported beside the views, so a calibration says what it was made of.
 """
@@ -20,7 +22,7 @@ import numpy as np
 
 from ..errors import DataError, DetectionError, InputError
 from ..io.session import Session
-from .view_rules import REASONS, ViewCriteria, ViewPicker, pose_motion
+from .view_rules import REASONS, ViewCriteria, ViewPicker, frame_poses
 
 __all__ = [
     "SessionViews",
@@ -52,7 +54,8 @@ class SessionViews:
     T_tracker_tool : numpy.ndarray, shape (V, 4, 4), or None
         Tracked: the tool's pose at each view's time (mm).
     pose_offset_s : numpy.ndarray, shape (V,), or None
-        Tracked: each view's time minus its nearest tracker sample's, absolute (s).
+        Tracked: each view's time minus its nearest tracker sample's, absolute (s; with a board, the
+        larger of the two tools').
     image_size : tuple of int
         ``(width, height)`` px of one image (a stereo pair: of each camera's).
     n_frames : int
@@ -64,6 +67,12 @@ class SessionViews:
         The session's stream timing, one line per stream and pair (``measure_alignment``).
     last_failure : str
         The detector's last message (why the pattern was not found), or ``""``.
+    board_tool : str or None
+        A tracked board's tool (hand-eye's ``tracked-board``, ``moving-board``).
+    T_tracker_board : numpy.ndarray, shape (V, 4, 4), or None
+        The board marker's pose ``T_tracker_gridmarker`` at each view's time (mm).
+    board_moves : bool
+        The rules judged the board relative to the tool (the tool held still), not the tool.
     """
 
     session: Path
@@ -80,6 +89,16 @@ class SessionViews:
     tool: str | None
     alignment: tuple = ()
     last_failure: str = ""
+    board_tool: str | None = None
+    T_tracker_board: np.ndarray | None = None
+    board_moves: bool = False
+
+    @property
+    def moving_body(self) -> str:
+        """The body whose stillness and distinctness picked the views, as the messages name it."""
+        if self.board_moves:
+            return f"{self.board_tool} (relative to the {self.tool})"
+        return str(self.tool)
 
     def summary(self) -> tuple:
         """Report lines ``(label, value)``: the session, the views kept and why the others were not."""
@@ -90,9 +109,10 @@ class SessionViews:
         ]
         if self.pose_offset_s is not None and len(self.pose_offset_s):
             off = np.asarray(self.pose_offset_s) * 1e3
+            tools = self.tool if self.board_tool is None else f"{self.tool} and {self.board_tool}"
             lines.append(
                 (
-                    f"{self.tool} pose at the frame times",
+                    f"{tools} pose at the frame times",
                     f"interpolated; frame to nearest tracker sample: median {np.median(off):.1f} ms, "
                     f"largest {off.max():.1f} ms",
                 )
@@ -107,6 +127,8 @@ class SessionViews:
             "session_cams": list(self.cams),
             "session_split": self.split,
             "session_tool": self.tool,
+            "session_board_tool": self.board_tool,
+            "session_moving_body": self.moving_body if self.tool is not None else None,
             "session_views": list(self.labels),
             "session_frames": self.n_frames,
             "session_rejected": dict(self.rejected),
@@ -200,10 +222,13 @@ def _frames(s: Session, cams: tuple, split: str | None, max_pair_s: float):
     return out
 
 
-def pick_session_tool(s, tool: str | None, dev: str = "ndi0", *, tool_option: str = "--tool") -> str:
+def pick_session_tool(
+    s, tool: str | None, dev: str = "ndi0", *, tool_option: str = "--tool", besides: str | None = None
+) -> str:
     """The tool of session ``s`` to calibrate: ``tool``, or the only one tracked on ``dev``.
 
-    ``tool_option`` is the command-line option that names ``tool``, for the messages.
+    ``tool_option`` is the command-line option that names ``tool``, for the messages; ``besides``
+    another tool already picked (a tracked board's), which the default is not.
 
     Raises
     ------
@@ -219,6 +244,13 @@ def pick_session_tool(s, tool: str | None, dev: str = "ndi0", *, tool_option: st
     if not tools:
         raise DataError(f"session {s.path} recorded no tool on {dev}; record it with the tool in view")
     if tool is None:
+        if besides is not None:
+            tools = [t for t in tools if t != besides]
+            if not tools:
+                raise InputError(
+                    f"session {s.path} tracked only {besides!r} on {dev}, no other tool; record the scope's "
+                    "tool too, or check --board-tool"
+                )
         if len(tools) > 1:
             raise InputError(
                 f"session {s.path} tracked {len(tools)} tools ({', '.join(tools)}); pick one with "
@@ -232,10 +264,18 @@ def pick_session_tool(s, tool: str | None, dev: str = "ndi0", *, tool_option: st
     return tool
 
 
-def _track(s: Session, tool: str | None, dev: str):
-    name = pick_session_tool(s, tool, dev)
-    t, T, _, _ = s.track(name, dev)
-    return name, t, T
+def _tracks(s: Session, tool: str | None, board_tool: str | None, dev: str):
+    """The names and ``(t_s, T)`` samples of the tool (and of the board)."""
+    board = None
+    if board_tool is not None:
+        board = pick_session_tool(s, board_tool, dev, tool_option="--board-tool")
+    name = pick_session_tool(s, tool, dev, besides=board)
+    if name == board:
+        raise InputError(
+            f"--tool and --board-tool both name {name!r}: the scope's and the board's markers are two tools"
+        )
+    tracks = [s.track(n, dev)[:2] for n in (name, board) if n is not None]
+    return name, board, tracks
 
 
 def select_views(
@@ -246,6 +286,8 @@ def select_views(
     split: str | None = None,
     tracked: bool = False,
     tool: str | None = None,
+    board_tool: str | None = None,
+    board_moves: bool = False,
     dev: str = "ndi0",
     criteria: ViewCriteria | None = None,
     min_views: int = 1,
@@ -266,7 +308,13 @@ def select_views(
     tracked : bool
         Pair each frame with the pose of ``tool`` (on tracker ``dev``) and apply rules 1-2.
     tool : str, optional
-        The tracked tool (needed when the session tracked several).
+        The tracked tool (needed when the session tracked several besides ``board_tool``).
+    board_tool : str, optional
+        Tracked: a tracked board's tool; a view then needs its pose too, kept in
+        :attr:`SessionViews.T_tracker_board`.
+    board_moves : bool
+        With ``board_tool``: rules 1-2 judge the board relative to ``tool`` (the board moved, the tool
+        held still) instead of ``tool``.
     dev : str
     criteria : ViewCriteria, optional
     min_views : int
@@ -289,29 +337,28 @@ def select_views(
     DataError
         A damaged session.
     """
-    from .align import align_poses_to_frames, measure_alignment
+    from .align import measure_alignment
 
     c = criteria or ViewCriteria()
     s = open_session(session)
     frames = _frames(s, cams, split, c.max_pair_s)
-    name, T_at, motion_of, offsets = None, None, None, None
+    if (board_tool is not None or board_moves) and not tracked:
+        raise InputError("board_tool and board_moves are rules of a tracked procedure: pass tracked=True")
+    if board_moves and board_tool is None:
+        raise InputError(
+            "board_moves judges the board relative to the tool: name the board's tool (board_tool)"
+        )
+    name, board = None, None
     if tracked:
-        name, t_trk, T_trk = _track(s, tool, dev)
-        aligned = align_poses_to_frames(t_trk, T_trk, [f[0] for f in frames], max_gap_s=c.max_gap_s)
-        T_at, offsets = aligned.T, aligned.nearest_dt_s
-
-        def motion_of(t):
-            m = pose_motion(t_trk, T_trk, [t], window_s=c.still_window_s, max_gap_s=c.max_gap_s)
-            return float(m[0][0]), float(m[1][0])
-
+        name, board, tracks = _tracks(s, tool, board_tool, dev)
+        fp = frame_poses(tracks, [f[0] for f in frames], c, board_moves=board_moves)
     picker = ViewPicker(detect, c, tracked)
     for i, (t, label, load) in enumerate(frames):
         if progress is not None:
             progress(i, len(frames), label)
         if tracked:
-            ok = bool(np.all(np.isfinite(T_at[i])))
-            motion = motion_of(t) if ok else (np.inf, np.inf)
-            picker.offer(t, label, load, T_at[i] if ok else None, motion, offsets[i])
+            motion = (float(fp.motion_mm[i]), float(fp.motion_deg[i]))
+            picker.offer(t, label, load, fp.T_judged[i], motion, fp.offset_s[i], poses=fp.T[i])
         else:
             picker.offer(t, label, load)
     if progress is not None:
@@ -331,7 +378,7 @@ def select_views(
         labels=tuple(k.label for k in kept),
         t_s=np.array([k.t_s for k in kept], float),
         observations=tuple(k.obs for k in kept),
-        T_tracker_tool=np.array([k.T for k in kept]).reshape(-1, 4, 4) if tracked else None,
+        T_tracker_tool=np.array([k.poses[0] for k in kept]).reshape(-1, 4, 4) if tracked else None,
         pose_offset_s=np.array([k.offset_s for k in kept], float) if tracked else None,
         image_size=picker.image_size,
         n_frames=len(frames),
@@ -339,6 +386,9 @@ def select_views(
         tool=name,
         alignment=alignment,
         last_failure=picker.last_failure,
+        board_tool=board,
+        T_tracker_board=np.array([k.poses[1] for k in kept]).reshape(-1, 4, 4) if board else None,
+        board_moves=board_moves,
     )
     _check_enough(views, picker, detect, min_views, needed_for, c)
     return views
@@ -366,14 +416,17 @@ def _check_enough(views: SessionViews, picker: ViewPicker, detect, min_views: in
         )
     if len(views.labels) >= min_views:
         return
+    body = views.moving_body
+    seen = "it" if views.board_tool is None else f"the {views.tool} and the {views.board_tool}"
     if unstill > max(close, missed):
         fix = (
-            f"hold the {views.tool} still at each view (< {c.still_mm:g} mm and {c.still_deg:g} deg over "
-            f"+-{c.still_window_s:g} s; or raise --still-mm / --still-deg) and keep it in the tracker's view"
+            f"hold the {body} still at each view (< {c.still_mm:g} mm and {c.still_deg:g} deg over "
+            f"+-{c.still_window_s:g} s; or raise --still-mm / --still-deg) and keep {seen} in the tracker's "
+            "view"
         )
     elif close >= missed and views.tool is not None:
         apart = f"{c.min_change_deg:g} deg or {c.min_change_mm:g} mm"
-        fix = f"hold the {views.tool} at more poses (each {apart} from the others)"
+        fix = f"hold the {body} at more poses (each {apart} from the others)"
     else:
         fix = f"show the {what} at more positions and tilts"
     raise InputError(

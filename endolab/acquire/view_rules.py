@@ -19,6 +19,12 @@ calibrate ... --views N`` stops when N are usable). The rules, for one frame:
 
 More than ``max_views`` kept views are thinned to ``max_views`` spread evenly over time
 (:meth:`ViewPicker.spread`).
+
+**A tracked board** (hand-eye's ``tracked-board`` and ``moving-board`` set-ups, paper 001): a frame
+needs both tools' poses at its time, and rules 1-2 judge the body that moves (:func:`frame_poses`):
+the tool (the scope moved, the board still), or the board relative to the tool, ``T_tool_board``
+(the board moved in front of a clamped scope: the pattern's motion in the camera, whatever the
+tracker sees of each). The still body's own stillness is checked on the views by the calibration.
 """
 
 from __future__ import annotations
@@ -28,10 +34,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import se3
 from ..errors import DetectionError, InputError
 from .view_gate import pose_speed, views_too_close
 
-__all__ = ["REASONS", "ViewCriteria", "ViewPicker", "PatternDetector", "pose_motion"]
+__all__ = [
+    "REASONS",
+    "ViewCriteria",
+    "ViewPicker",
+    "PatternDetector",
+    "pose_motion",
+    "FramePoses",
+    "frame_poses",
+]
 
 #: The reasons a frame is not used, in the order the rules test them.
 REASONS = ("no tracked pose", "moving", "too close to a view kept", "between scans", "not detected")
@@ -163,6 +178,96 @@ def pose_motion(t_s, T, t_query_s, *, window_s: float, max_gap_s: float):
     return trans, rot
 
 
+@dataclass(frozen=True)
+class FramePoses:
+    """The tracked poses of frames, and the motion of the body rules 1-2 judge (:func:`frame_poses`).
+
+    Attributes
+    ----------
+    T : numpy.ndarray, shape (M, K, 4, 4)
+        Each track's ``T_tracker_tool`` at each frame's time (mm; the tool, then the board), NaN where
+        not bridgeable.
+    T_judged : numpy.ndarray, shape (M, 4, 4)
+        The pose rule 2 compares: the tool's ``T_tracker_tool``, or with ``board_moves`` the board's in
+        the tool, ``T_tool_board = inv(T_tracker_tool) @ T_tracker_board`` (mm); NaN unless every track
+        has a pose at the frame.
+    motion_mm, motion_deg : numpy.ndarray, shape (M,)
+        :func:`pose_motion` of the judged body about each frame (``inf`` where it has no pose).
+    offset_s : numpy.ndarray, shape (M,)
+        The largest, over the tracks, distance from the frame to the nearest OK sample (s).
+    """
+
+    T: np.ndarray
+    T_judged: np.ndarray
+    motion_mm: np.ndarray
+    motion_deg: np.ndarray
+    offset_s: np.ndarray
+
+
+def frame_poses(tracks, t_frame_s, criteria: ViewCriteria, *, board_moves: bool = False) -> FramePoses:
+    """The tools' poses at frame times and the motion of the body that moves, for rules 1-2.
+
+    Each track is interpolated at the frames by :func:`~endolab.acquire.align.align_poses_to_frames`.
+    The judged body is the first track's tool; with ``board_moves``, the board (second track) relative
+    to the tool: its track is ``inv(T_tracker_tool) @ T_tracker_board`` at the board's samples (the
+    tool interpolated at them; the same polls on one tracker), and its motion :func:`pose_motion`'s.
+
+    Parameters
+    ----------
+    tracks : sequence of (t_s, T)
+        Per tool, increasing sample times (s, shape (N,)) and ``T_tracker_tool`` (N, 4, 4) (mm, NaN
+        rows without a pose): the tool, then (optionally) the board.
+    t_frame_s : array_like, shape (M,)
+        Frame times (s), on the samples' clock.
+    criteria : ViewCriteria
+        ``max_gap_s`` and ``still_window_s``.
+    board_moves : bool
+        Judge the board relative to the tool (needs two tracks).
+
+    Returns
+    -------
+    FramePoses
+
+    Raises
+    ------
+    InputError
+        ``board_moves`` without two tracks.
+    """
+    from .align import align_poses_to_frames
+
+    c = criteria
+    if not 1 <= len(tracks) <= 2 or (board_moves and len(tracks) != 2):
+        raise InputError(f"tracks must be the tool's (and the board's) samples; got {len(tracks)} tracks")
+    tq = np.atleast_1d(np.asarray(t_frame_s, float))
+    aligned = [align_poses_to_frames(t, T, tq, max_gap_s=c.max_gap_s) for t, T in tracks]
+    T = np.stack([a.T for a in aligned], axis=1)
+    ok = np.logical_and.reduce([a.valid for a in aligned])
+    judged = np.full((len(tq), 4, 4), np.nan)
+    if board_moves:
+        t_b, T_b = np.asarray(tracks[1][0], float), np.asarray(tracks[1][1], float)
+        tool_at_b = align_poses_to_frames(*tracks[0], t_b, max_gap_s=c.max_gap_s).T
+        track = (t_b, _relative(tool_at_b, T_b))
+        judged[ok] = _relative(T[ok, 0], T[ok, 1])
+    else:
+        track = tracks[0]
+        judged[ok] = T[ok, 0]
+    mm, deg = np.full(len(tq), np.inf), np.full(len(tq), np.inf)
+    if ok.any():
+        mm[ok], deg[ok] = pose_motion(*track, tq[ok], window_s=c.still_window_s, max_gap_s=c.max_gap_s)
+    offset = np.max([a.nearest_dt_s for a in aligned], axis=0)
+    return FramePoses(T, judged, mm, deg, offset)
+
+
+def _relative(T_tracker_a, T_tracker_b) -> np.ndarray:
+    """``T_a_b = inv(T_tracker_a) @ T_tracker_b`` per row (N, 4, 4), NaN where either is NaN."""
+    A, B = np.asarray(T_tracker_a, float), np.asarray(T_tracker_b, float)
+    out = np.full(A.shape, np.nan)
+    ok = np.all(np.isfinite(A.reshape(len(A), -1)), 1) & np.all(np.isfinite(B.reshape(len(B), -1)), 1)
+    if ok.any():
+        out[ok] = se3.inv(A[ok]) @ B[ok]
+    return out
+
+
 @dataclass
 class _Kept:
     t_s: float
@@ -170,6 +275,7 @@ class _Kept:
     obs: object
     T: np.ndarray | None
     offset_s: float
+    poses: np.ndarray | None = None
 
 
 @dataclass
@@ -195,7 +301,9 @@ class ViewPicker:
     last_failure: str = ""
     _next_scan_s: float = -np.inf
 
-    def offer(self, t_s: float, label: str, images, T=None, motion=(np.inf, np.inf), offset_s=np.nan) -> str:
+    def offer(
+        self, t_s: float, label: str, images, T=None, motion=(np.inf, np.inf), offset_s=np.nan, poses=None
+    ) -> str:
         """Consider one frame; returns ``"kept"`` or the reason it was not (:data:`REASONS`).
 
         Parameters
@@ -206,11 +314,14 @@ class ViewPicker:
         images : callable() -> tuple of numpy.ndarray
             The frame's image(s), read only if the detector runs.
         T : numpy.ndarray, shape (4, 4), optional
-            Tracked: the tool's pose at ``t_s`` (NaN or None: none).
+            Tracked: the judged body's pose at ``t_s`` (the tool's; :attr:`FramePoses.T_judged`), NaN
+            or None: none.
         motion : (float, float)
-            Tracked: :func:`pose_motion` at ``t_s`` (mm, deg).
+            Tracked: the judged body's :func:`pose_motion` at ``t_s`` (mm, deg).
         offset_s : float
             Tracked: distance to the nearest tracker sample (s), for the report.
+        poses : numpy.ndarray, shape (K, 4, 4), optional
+            Tracked: the tools' poses kept with the view (default: ``T``).
         """
         c = self.criteria
         if self.tracked:
@@ -233,7 +344,9 @@ class ViewPicker:
         self.n_detected += 1
         if not self.tracked and not self._image_distinct(obs):
             return self._reject("too close to a view kept")
-        self.kept.append(_Kept(float(t_s), label, obs, None if T is None else np.asarray(T), float(offset_s)))
+        T = None if T is None else np.asarray(T)
+        kept = _Kept(float(t_s), label, obs, T, float(offset_s), T if poses is None else np.asarray(poses))
+        self.kept.append(kept)
         return "kept"
 
     def _reject(self, why: str) -> str:

@@ -445,11 +445,20 @@ def _add_hand_eye(sub) -> None:
         "--setup", choices=HAND_EYE_SETUPS, default="moving-scope", help="what moved (moving-scope: AX = XB)"
     )
     he.add_argument("--scope-poses", metavar="PATH", help="T_tracker_scope per view")
-    he.add_argument("--tool", metavar="NAME", help="the scope's tool name in --scope-poses, if several")
+    he.add_argument(
+        "--tool",
+        metavar="NAME[=ROM]",
+        help="the scope's tool in --scope-poses or --session, if several (live --url: NAME=ROM)",
+    )
     he.add_argument(
         "--board-poses", metavar="PATH", help="tracked-board, moving-board: T_tracker_gridmarker per view"
     )
-    he.add_argument("--board-tool", metavar="NAME", help="the board's tool name in --board-poses, if several")
+    he.add_argument(
+        "--board-tool",
+        metavar="NAME[=ROM]",
+        help="tracked-board, moving-board: the board marker's tool (in --board-poses: if several; from "
+        "--session or live: always; live --url: NAME=ROM)",
+    )
     views = he.add_mutually_exclusive_group()
     views.add_argument("--camera-poses", metavar="PATH", help="T_cam_grid per view, same order")
     views.add_argument("--images", metavar="DIR", help="or: the scope's image per view (sorted by name)")

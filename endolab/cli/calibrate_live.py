@@ -2,8 +2,9 @@
 
 Each procedure of :mod:`.calibrate` gains, beside its folder and file options:
 
-* ``--session DIR`` (with ``--cam NAME``, ``--tool NAME``, ``--dev``): the views are picked from a
-  session by :func:`endolab.acquire.session_views.select_views` (detected, still, distinct, at most
+* ``--session DIR`` (with ``--cam NAME``, ``--tool NAME``, ``--dev``; hand-eye's tracked board
+  set-ups ``--board-tool NAME`` too): the views are picked from a session by
+  :func:`endolab.acquire.session_views.select_views` (detected, still, distinct, at most
   ``--max-views``), the procedure computed by :mod:`endolab.acquire.calibrate_session`;
 * the live form: the tracker and camera options of ``endolab record`` (the same definitions,
   :func:`.acquisition.add_tracker_options`, :func:`.acquisition.add_video_options`), which record a
@@ -40,7 +41,7 @@ class _Procedure:
 
 _PROCEDURES = {
     "camera": _Procedure(),
-    "hand-eye": _Procedure(tracked=True, own=("--tool",)),
+    "hand-eye": _Procedure(tracked=True, own=("--tool", "--board-tool")),
     "stereo": _Procedure(stereo=True, own=("--split",)),
     "single-image": _Procedure(max_views=None),
     "invariant-point": _Procedure(tracked=True, stereo=True, max_views=60, own=("--tool",)),
@@ -64,8 +65,16 @@ _EXAMPLES = {
       --keep-session sessions/he-2 --out handeye.json
   endolab calibrate hand-eye --emulate spectra --scenario scene.json --video rendered.mkv --video-paced \\
       --camera camera.json --chessboard 9x6 --square-mm 25 --duration 12 --out he.json   (no hardware)
-Session views: the scope still (< --still-mm, --still-deg over +-0.1 s) at the frame's time, each pose
-distinct from the others, the pattern found; its pose is interpolated at the frame's time.
+  # a tracked board (paper 001): the scope clamped, the board moved; or the scope moved, the board still
+  endolab calibrate hand-eye --setup moving-board --session sessions/mb-1 --tool scope --board-tool board \\
+      --camera camera.json --charuco 5x7 --square-mm 40 --marker-mm 20 --dictionary DICT_6X6_250 --out he.json
+  endolab calibrate hand-eye --setup tracked-board --url /dev/ttyUSB0 --tool scope=scope.rom \\
+      --board-tool board=board.rom --video 0 --camera camera.json --chessboard 9x6 --square-mm 25 \\
+      --views 15 --out he.json
+Session views: the moving body still (< --still-mm, --still-deg over +-0.1 s) at the frame's time -- the
+scope (moving-scope, tracked-board) or the board relative to the scope (moving-board) -- each of its poses
+distinct from the others, every tool tracked, the pattern found; the poses are interpolated at the
+frame's time.
 """,
     "stereo": """
   from a recorded session (cameras left and right, or one combined camera with --split), or live:
@@ -191,8 +200,14 @@ def require_files(args, *names: str, live: str = "--video SRC, with --url or --e
         )
 
 
-def _tool_name(args) -> str | None:
-    return args.tool.partition("=")[0] if getattr(args, "tool", None) else None
+def _tool_name(args, option: str = "tool") -> str | None:
+    spec = getattr(args, option, None)
+    return spec.partition("=")[0] if spec else None
+
+
+def _board_moves(args) -> bool:
+    """hand-eye's moving-board set-up: the views are judged by the board relative to the scope."""
+    return getattr(args, "setup", None) == "moving-board"
 
 
 def _criteria(args):
@@ -217,14 +232,19 @@ def _prepare(args, procedure: str) -> dict:
             raise InputError("give the pattern: --chessboard COLSxROWS or --charuco SXxSY")
         out["pattern"] = _pattern(args)
     if procedure == "hand-eye":
-        if args.setup != "moving-scope" or args.board_poses is not None:
+        if args.board_poses is not None:
             raise InputError(
-                "--session and the live form take --setup moving-scope (the scope moved, the pattern still "
-                "and untracked); a tracked board's set-ups read pose files (--board-poses)"
+                "--board-poses reads a pose file; from a session or live, the board marker is a tracked "
+                "tool: name it with --board-tool NAME (NAME=ROM with --url)"
             )
-        from ..acquire.calibrate_handeye import check_setup
+        from ..acquire.calibrate_session import check_session_setup
 
-        out["method"] = check_setup(args.setup, args.method, False)
+        out["method"] = check_session_setup(args.setup, args.method, _tool_name(args, "board_tool"))
+        if getattr(args, "guide", False) and args.setup != "moving-scope":
+            raise InputError(
+                "--guide guides the moving-scope set-up (the scope moved, the pattern untracked); drop "
+                f"--guide for --setup {args.setup}"
+            )
         if args.camera is None:
             raise InputError("hand-eye from video needs the camera's calibration: --camera FILE")
         out["camera"] = read_calibration(args.camera).camera()
@@ -266,8 +286,10 @@ def _compute(args, procedure: str, session, inputs: dict, select):
             inputs["camera"],
             inputs["method"],
             select,
+            setup=args.setup,
             tracker_sigma=sigma,
             camera_sigma=cam_sigma,
+            still_tol=(args.still_tol_mm, args.still_tol_deg),
         )
     if procedure == "stereo":
         return cs.calibrate_stereo_session(session, inputs["pattern"], select, n_dist=args.n_dist)
@@ -328,6 +350,7 @@ def run_from_views(args, procedure: str) -> int:
         dev=args.dev,
         criteria=_criteria(args),
         progress=_progress(args, "scanning"),
+        board_tool=_tool_name(args, "board_tool"),
     )
     try:
         run = _compute(args, procedure, session, inputs, select)
@@ -361,7 +384,8 @@ def _record(args, procedure: str, inputs: dict, guide=None) -> tuple:
     from .acquisition import capture_source, record_from_args, stop_on_signals, tracker_source
 
     spec = _PROCEDURES[procedure]
-    tracker = tracker_source(args, [args.tool] if args.tool else [], names_select=True)
+    specs = [getattr(args, name, None) for name in ("tool", "board_tool")]
+    tracker = tracker_source(args, [t for t in specs if t], names_select=True)
     video = capture_source(args, args.split) if spec.video else None
     if spec.tracked and tracker is None:
         raise InputError(
@@ -392,6 +416,8 @@ def _record(args, procedure: str, inputs: dict, guide=None) -> tuple:
             cams=cams,
             tracked=spec.tracked,
             tool=_tool_name(args),
+            board_tool=_tool_name(args, "board_tool"),
+            board_moves=_board_moves(args),
         )
     stop_on_signals()
     taps = {"on_poll": counter.on_poll, "on_video": counter.on_video} if counter else {}

@@ -165,7 +165,8 @@ def _check_still(T: np.ndarray, setup: str, tol: tuple[float, float]) -> tuple[f
     body, other = ("scope", "board") if setup == "moving-board" else ("board", "scope")
     hint = (
         "clamp the scope while the board moves; if the scope was the one moved, use --setup "
-        "moving-scope or tracked-board, or check that --scope-poses and --board-poses are not swapped"
+        "moving-scope or tracked-board, or check that --scope-poses and --board-poses (--tool and "
+        "--board-tool) are not swapped"
         if setup == "moving-board"
         else "keep the board still while the scope moves; if the board was moved (the scope held still), "
         "use --setup moving-board"

@@ -222,13 +222,31 @@ def _frames(s: Session, cams: tuple, split: str | None, max_pair_s: float):
     return out
 
 
+def _session_tools(s: Session, dev: str) -> list:
+    """The tools tracker ``dev`` of session ``s`` recorded, in order (refused: no such tracker, none)."""
+    if dev not in s.trackers:
+        have = ", ".join(s.trackers) or "none"
+        raise InputError(f"session {s.path} has no tracker {dev!r} (it has: {have}); check --dev")
+    tools = list(dict.fromkeys(t for f in s.tracker_frames(dev) for t in f.tools))
+    if not tools:
+        raise DataError(f"session {s.path} recorded no tool on {dev}; record it with the tool in view")
+    return tools
+
+
 def pick_session_tool(
-    s, tool: str | None, dev: str = "ndi0", *, tool_option: str = "--tool", besides: str | None = None
+    s,
+    tool: str | None,
+    dev: str = "ndi0",
+    *,
+    tool_option: str = "--tool",
+    besides: str | None = None,
+    tools=None,
 ) -> str:
     """The tool of session ``s`` to calibrate: ``tool``, or the only one tracked on ``dev``.
 
     ``tool_option`` is the command-line option that names ``tool``, for the messages; ``besides``
-    another tool already picked (a tracked board's), which the default is not.
+    another tool already picked (a tracked board's), which the default is not; ``tools`` the tools
+    tracked, if already read.
 
     Raises
     ------
@@ -237,12 +255,7 @@ def pick_session_tool(
     DataError
         The tracker recorded no tool.
     """
-    if dev not in s.trackers:
-        have = ", ".join(s.trackers) or "none"
-        raise InputError(f"session {s.path} has no tracker {dev!r} (it has: {have}); check --dev")
-    tools = list(dict.fromkeys(t for f in s.tracker_frames(dev) for t in f.tools))
-    if not tools:
-        raise DataError(f"session {s.path} recorded no tool on {dev}; record it with the tool in view")
+    tools = _session_tools(s, dev) if tools is None else list(tools)
     if tool is None:
         if besides is not None:
             tools = [t for t in tools if t != besides]
@@ -266,16 +279,17 @@ def pick_session_tool(
 
 def _tracks(s: Session, tool: str | None, board_tool: str | None, dev: str):
     """The names and ``(t_s, T)`` samples of the tool (and of the board)."""
-    board = None
+    tools, board = _session_tools(s, dev), None
     if board_tool is not None:
-        board = pick_session_tool(s, board_tool, dev, tool_option="--board-tool")
-    name = pick_session_tool(s, tool, dev, besides=board)
+        board = pick_session_tool(s, board_tool, dev, tool_option="--board-tool", tools=tools)
+    name = pick_session_tool(s, tool, dev, besides=board, tools=tools)
     if name == board:
         raise InputError(
             f"--tool and --board-tool both name {name!r}: the scope's and the board's markers are two tools"
         )
-    tracks = [s.track(n, dev)[:2] for n in (name, board) if n is not None]
-    return name, board, tracks
+    names = [n for n in (name, board) if n is not None]
+    tracks = s.tracks(names, dev)  # one reading of the polls for both
+    return name, board, [tracks[n][:2] for n in names]
 
 
 def select_views(
@@ -427,6 +441,11 @@ def _check_enough(views: SessionViews, picker: ViewPicker, detect, min_views: in
     elif close >= missed and views.tool is not None:
         apart = f"{c.min_change_deg:g} deg or {c.min_change_mm:g} mm"
         fix = f"hold the {body} at more poses (each {apart} from the others)"
+        if views.board_tool is not None and not views.board_moves:
+            fix += (
+                f"; or, if the {views.board_tool} was the one moved, in front of a still {views.tool}: "
+                "--setup moving-board"
+            )
     else:
         fix = f"show the {what} at more positions and tilts"
     raise InputError(

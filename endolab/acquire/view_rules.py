@@ -262,7 +262,7 @@ def _relative(T_tracker_a, T_tracker_b) -> np.ndarray:
     """``T_a_b = inv(T_tracker_a) @ T_tracker_b`` per row (N, 4, 4), NaN where either is NaN."""
     A, B = np.asarray(T_tracker_a, float), np.asarray(T_tracker_b, float)
     out = np.full(A.shape, np.nan)
-    ok = np.all(np.isfinite(A.reshape(len(A), -1)), 1) & np.all(np.isfinite(B.reshape(len(B), -1)), 1)
+    ok = np.isfinite(A).all(axis=(1, 2)) & np.isfinite(B).all(axis=(1, 2))
     if ok.any():
         out[ok] = se3.inv(A[ok]) @ B[ok]
     return out

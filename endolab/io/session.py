@@ -820,20 +820,12 @@ class Session:
         frame : numpy.ndarray of int64, shape (N,)
             Device frame numbers (-1 where none).
         """
-        frames = [f for f in self.tracker_frames(dev) if tool in f.tools]
-        idx = [f.index(tool) for f in frames]
-        keep = [include_dup or not f.dup[i] for f, i in zip(frames, idx, strict=True)]
-        frames = [f for f, k in zip(frames, keep, strict=True) if k]
-        idx = [i for i, k in zip(idx, keep, strict=True) if k]
-        t = np.array([f.t_rx_ns for f in frames], float) * 1e-9
-        T = (
-            np.stack([f.T_tracker_tool[i] for f, i in zip(frames, idx, strict=True)])
-            if frames
-            else np.zeros((0, 4, 4))
-        )
-        state = np.array([f.state[i] for f, i in zip(frames, idx, strict=True)], dtype=str)
-        frame = np.array([f.frame[i] for f, i in zip(frames, idx, strict=True)], np.int64)
-        return t, T, state, frame
+        return _track_of(self.tracker_frames(dev), tool, include_dup)
+
+    def tracks(self, tools, dev: str = "ndi0", *, include_dup: bool = False) -> dict:
+        """Several tools' samples from one reading of the polls: ``{tool: track(tool)}`` (:meth:`track`)."""
+        frames = self.tracker_frames(dev)
+        return {tool: _track_of(frames, tool, include_dup) for tool in tools}
 
     # ---- video ---------------------------------------------------------------------------------------
 
@@ -1000,3 +992,21 @@ def _frame_from_records(g: list[dict]) -> TrackerFrame:
         reply=g[0]["reply"],
         dup=np.array([r["dup"] for r in g], bool),
     )
+
+
+def _track_of(frames, tool: str, include_dup: bool):
+    """:meth:`Session.track` of ``tool`` from the polls ``frames``."""
+    frames = [f for f in frames if tool in f.tools]
+    idx = [f.index(tool) for f in frames]
+    keep = [include_dup or not f.dup[i] for f, i in zip(frames, idx, strict=True)]
+    frames = [f for f, k in zip(frames, keep, strict=True) if k]
+    idx = [i for i, k in zip(idx, keep, strict=True) if k]
+    t = np.array([f.t_rx_ns for f in frames], float) * 1e-9
+    T = (
+        np.stack([f.T_tracker_tool[i] for f, i in zip(frames, idx, strict=True)])
+        if frames
+        else np.zeros((0, 4, 4))
+    )
+    state = np.array([f.state[i] for f, i in zip(frames, idx, strict=True)], dtype=str)
+    frame = np.array([f.frame[i] for f, i in zip(frames, idx, strict=True)], np.int64)
+    return t, T, state, frame

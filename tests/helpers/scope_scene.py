@@ -1,5 +1,6 @@
 """A tracked scope held still at a few stations in front of a still chessboard: the NDI emulator's scenario
 and the scope camera's video, rendered by the simulator for the same scene, with the truth kept beside.
+With a tracked board (``setup``, paper 001's set-ups), the board's marker is a second tool.
 
 * **Truth**: the camera (``K_TRUE``, ``DIST_TRUE``, 640 x 480), ``T_scope_cam`` (``X_TRUE``), the board's
   pose ``T_tracker_grid`` (``W_TRUE``, chosen so that the first station's scope pose is the identity at
@@ -15,6 +16,20 @@ and the scope camera's video, rendered by the simulator for the same scene, with
 
 The emulator's tool is the scope's marker (``generic_scope_marker``); its measured poses carry the
 Spectra's systematic field and jitter (``noise`` on), which bound how close the hand-eye can come.
+
+**Set-ups** (``setup`` of :func:`keyframes`, :func:`scenario`, :func:`write_video`,
+:func:`record_on_scene_clock`):
+
+* ``"moving-scope"`` (the default, the scene above): one tool, the scope;
+* ``"tracked-board"``: the same scene and video, with the board's marker (``"board"``,
+  ``generic_4_marker``) tracked too, still at ``W_TRUE @ inv(G_TRUE)``;
+* ``"moving-board"``: the scope clamped at ``A_CLAMPED`` (1.1 m in front of the Spectra) and the board
+  moved through the same stations *relative to the camera* (``T_cam_grid(ANGLES[k])``: the board marker
+  at ``A_CLAMPED X C_k inv(G_TRUE)``), held and moved on the same timeline. The video is the board's
+  grid through the true camera at the interpolated relative pose.
+
+``G_TRUE`` is ``T_gridmarker_grid``: the marker 90 mm beside the pattern, facing the tracker as the
+printed side does.
 """
 
 from __future__ import annotations
@@ -41,6 +56,18 @@ ANGLES = [
     (-20, -20, -20),
     (20, -20, 45),
 ]
+SETUPS = ("moving-scope", "tracked-board", "moving-board")
+BOARD_TOOL = "board"
+#: T_gridmarker_grid: the grid's axes turned by 180 deg about x (the marker's face normal is the grid's
+#: -z, towards the camera and the tracker), the marker 90 mm left of the pattern's first corner.
+G_TRUE = se3.inv(
+    se3.from_R_t(
+        se3.exp_so3(np.radians([180.0, 0.0, 0.0])) @ se3.exp_so3(np.radians([2.0, 1.0, -3.0])),
+        [-90.0, 40.0, -5.0],
+    )
+)
+#: moving-board: the clamped scope's T_tracker_scope (its markers facing the Spectra, 1.1 m away).
+A_CLAMPED = se3.from_R_t(np.eye(3), [10.0, -20.0, -1100.0])
 HOLD_S, MOVE_S, MARGIN_S = 1.0, 0.5, 0.2
 FPS = 10.0
 DISTANCE_MM = 420.0
@@ -75,41 +102,69 @@ def truth():
     return X_TRUE, W, A
 
 
+def keyframes(setup: str = "moving-scope"):
+    """Keyframe times (s) and the scope's and the board marker's true poses ``T_tracker_scope``,
+    ``T_tracker_gridmarker`` (K, 4, 4): hold each station ``HOLD_S``, move ``MOVE_S`` to the next."""
+    if setup not in SETUPS:
+        raise ValueError(f"setup must be one of {SETUPS}; got {setup!r}")
+    X, W, A = truth()
+    if setup == "moving-board":
+        C = np.stack([T_cam_grid(a) for a in ANGLES])
+        board = A_CLAMPED @ X @ C @ se3.inv(G_TRUE)
+        scope = np.repeat(A_CLAMPED[None], len(ANGLES), axis=0)
+    else:
+        scope, board = A, np.repeat((W @ se3.inv(G_TRUE))[None], len(ANGLES), axis=0)
+    t = np.array([[k * (HOLD_S + MOVE_S), k * (HOLD_S + MOVE_S) + HOLD_S] for k in range(len(ANGLES))])
+    return t.ravel(), np.repeat(scope, 2, axis=0), np.repeat(board, 2, axis=0)
+
+
 def timeline():
-    """Keyframe times (s) and poses: hold each station ``HOLD_S``, move ``MOVE_S`` to the next."""
-    _, _, A = truth()
-    t, T = [], []
-    for k, a in enumerate(A):
-        start = k * (HOLD_S + MOVE_S)
-        t += [start, start + HOLD_S]
-        T += [a, a]
-    return np.array(t), np.stack(T)
+    """Keyframe times (s) and the scope's poses of the moving-scope scene."""
+    t, scope, _ = keyframes()
+    return t, scope
 
 
 def duration_s() -> float:
     return len(ANGLES) * (HOLD_S + MOVE_S) - MOVE_S
 
 
-def scope_pose(t_s: float) -> np.ndarray:
+def scope_pose(t_s: float, setup: str = "moving-scope") -> np.ndarray:
     """The scope's true pose at scene time ``t_s`` (the emulator's keyframe interpolation)."""
-    t, T = timeline()
-    return se3.interpolate_poses(t, T, [min(max(t_s, t[0]), t[-1])])[0]
+    t, scope, _ = keyframes(setup)
+    return se3.interpolate_poses(t, scope, [min(max(t_s, t[0]), t[-1])])[0]
 
 
-def scenario(*, clock) -> dict:
-    """The emulator's scenario: the Spectra, the scope marker on the stations' keyframes."""
-    t, T = timeline()
+def board_pose(t_s: float, setup: str = "moving-scope") -> np.ndarray:
+    """The board marker's true pose ``T_tracker_gridmarker`` at scene time ``t_s``."""
+    t, _, board = keyframes(setup)
+    return se3.interpolate_poses(t, board, [min(max(t_s, t[0]), t[-1])])[0]
+
+
+def camera_grid_at(t_s: float, setup: str = "moving-scope") -> np.ndarray:
+    """``T_cam_grid`` at scene time ``t_s``: ``inv(X) inv(T_tracker_scope) T_tracker_gridmarker G``."""
+    return se3.inv(X_TRUE) @ se3.inv(scope_pose(t_s, setup)) @ board_pose(t_s, setup) @ G_TRUE
+
+
+def _tool(name: str, geometry: str, t, T) -> dict:
     poses = []
     for M in T:
         q, p = se3.to_quat_wxyz(M)
         poses.append({"t_mm": [float(v) for v in p], "q": [float(v) for v in q]})
-    tool = {
-        "name": "scope",
+    return {
+        "name": name,
         "kind": "passive",
-        "geometry": "generic_scope_marker",
+        "geometry": geometry,
         "trajectory": {"type": "keyframes", "t_s": [float(v) for v in t], "poses": poses},
     }
-    return {"device": "spectra", "seed": 3, "tools": [tool], "clock": clock}
+
+
+def scenario(*, clock, setup: str = "moving-scope") -> dict:
+    """The emulator's scenario: the Spectra, the scope marker (and the board's) on the keyframes."""
+    t, scope, board = keyframes(setup)
+    tools = [_tool("scope", "generic_scope_marker", t, scope)]
+    if setup != "moving-scope":
+        tools.append(_tool(BOARD_TOOL, "generic_4_marker", t, board))
+    return {"device": "spectra", "seed": 3, "tools": tools, "clock": clock}
 
 
 def frame_kind(t_s: float) -> str:
@@ -123,13 +178,12 @@ def frame_kind(t_s: float) -> str:
     return "blank"
 
 
-def write_video(path, *, seed: int = 0):
+def write_video(path, *, seed: int = 0, setup: str = "moving-scope"):
     """The scope camera's video of the scene (FFV1), one frame per ``1 / FPS`` from scene time 0."""
     from endolab.io.video import VideoFileWriter
     from endolab.sim.render import render_pattern
 
     rng = np.random.default_rng(seed)
-    X, W, _ = truth()
     cam, b = camera(), board()
     cache = {}
     n = int(np.ceil(duration_s() * FPS)) + 1
@@ -142,15 +196,16 @@ def write_video(path, *, seed: int = 0):
             else:
                 key = int(t // (HOLD_S + MOVE_S)) if kind == "view" else i
                 if key not in cache:
-                    C = se3.inv(X) @ se3.inv(scope_pose(t)) @ W  # T_cam_grid
-                    cache[key] = render_pattern(b, cam, C).astype(float)
+                    cache[key] = render_pattern(b, cam, camera_grid_at(t, setup)).astype(float)
                 img = cache[key]
             noisy = np.clip(np.rint(img + rng.normal(0.0, 2.0, img.shape)), 0, 255).astype(np.uint8)
             w.write(noisy)
     return path
 
 
-def record_on_scene_clock(root, video_path, *, session_id: str = "session", rate_hz: float = 60.0):
+def record_on_scene_clock(
+    root, video_path, *, session_id: str = "session", rate_hz: float = 60.0, setup: str = "moving-scope"
+):
     """Record the scene into a session through the real parts, on the emulator's virtual clock.
 
     The tracker is the emulator process read by the NDI driver (:class:`EmulatedTrackerSource`), polled
@@ -173,7 +228,7 @@ def record_on_scene_clock(root, video_path, *, session_id: str = "session", rate
 
     clock = {"mode": "virtual", "scale": 1000.0}
     with (
-        EmulatedTrackerSource("spectra", scenario=scenario(clock=clock)) as trk,
+        EmulatedTrackerSource("spectra", scenario=scenario(clock=clock, setup=setup)) as trk,
         CaptureVideoSource(str(video_path)) as video,
         Recorder(root, session_id=session_id) as rec,
     ):

@@ -113,6 +113,30 @@ def test_pose_motion_is_the_displacement_over_the_window_and_inf_where_not_cover
     assert np.isinf(pose_motion(t, T, [1.0], window_s=0.1, max_gap_s=0.05)[0][0])
 
 
+def test_frame_poses_judge_the_tool_or_the_board_relative_to_it():
+    """A scope and a board carried together (a rigid pair moving at 50 mm/s): the scope moves, the board
+    relative to the scope does not; a frame where the board has no pose has no judged pose."""
+    from endolab.acquire.view_rules import frame_poses
+
+    t = np.arange(0.0, 2.0, 1 / RATE_HZ)
+    scope = np.stack([se3.from_R_t(se3.exp_so3([0.0, 0.0, 0.2 * s]), [50.0 * s, 0, -1500]) for s in t])
+    T_scope_board = se3.from_R_t(se3.exp_so3([3.0, 0.1, 0.0]), [20.0, -30.0, -400.0])
+    board = scope @ T_scope_board
+    board[90] = np.nan  # the board lost at 1.5 s
+    c = ViewCriteria()
+    tracks, frames = [(t, scope), (t, board)], [1.0, 1.5]
+    by_scope = frame_poses(tracks, frames, c)
+    assert by_scope.motion_mm[0] == pytest.approx(2 * c.still_window_s * 50.0, rel=1e-3)
+    np.testing.assert_allclose(by_scope.T[0, 0], se3.interpolate_poses(t, scope, [1.0])[0], atol=1e-9)
+    relative = frame_poses(tracks, frames, c, board_moves=True)
+    assert relative.motion_mm[0] < 1e-6 and relative.motion_deg[0] < 1e-6
+    np.testing.assert_allclose(relative.T_judged[0], T_scope_board, atol=1e-9)
+    for fp in (by_scope, relative):  # the board's dropout: no judged pose, whatever the scope's
+        assert np.isnan(fp.T_judged[1]).all() and np.isinf(fp.motion_mm[1])
+    with pytest.raises(InputError, match="tracks must be"):
+        frame_poses(tracks[:1], frames, c, board_moves=True)
+
+
 def test_each_station_gives_one_still_view_paired_with_the_pose_at_its_time(tmp_path):
     path = _session(tmp_path, rng=np.random.default_rng(0))
     views = select_views(path, _Detect(), cams=("cam0",), tracked=True, min_views=4)

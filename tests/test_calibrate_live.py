@@ -223,7 +223,8 @@ def test_guided_hand_eye_live_takes_still_views_and_says_the_next_move(rig, tmp_
     argv += ["--out", str(out)]  # the scene holds each station 0.6 s in view: --hold-s 0.3 leaves a margin
     assert main(argv) == 0, capsys.readouterr().err
     captured = capsys.readouterr()
-    kept_lines = [ln.split("\r")[-1] for ln in captured.err.split("\n") if "predicted" in ln]
+    last = [ln.split("\r")[-1] for ln in captured.err.split("\n")]  # what stays on the terminal
+    kept_lines = [ln for ln in last if "predicted" in ln and " taken" in ln]  # one per view from the 3rd
     n_views = read_calibration(out).provenance["n_views"]
     assert n_views >= len(sc.ANGLES) - 2, captured.err  # a view per held station, or nearly
     assert len(kept_lines) >= n_views - 2  # views 1, 2: fixed first moves; then a prediction each

@@ -504,7 +504,7 @@ def _guide_line(quiet: bool):
             return
         width = shutil.get_terminal_size((120, 24)).columns - 1
         if status.accepted:
-            sys.stderr.write("\r" + " " * width + "\r" + status_line(status, width) + "\n")
+            sys.stderr.write("\r" + " " * width + "\r" + status_line(status) + "\n")  # kept whole
         else:
             sys.stderr.write("\r" + status_line(status, width).ljust(width))
         sys.stderr.flush()

@@ -13,18 +13,25 @@ of their rounding error (residuals of 0.1 mm formed from tracker coordinates of 
 reordering of the arithmetic changes the iteration count and moves the estimate within the stopping
 tolerance (up to 1e-7 mm). ``tests/test_progressive_reference.py`` checks that the estimates are those
 recorded before this kernel was written.
+
+A full tracker pose covariance per frame (``Noise.S``, from a
+:class:`~endolab.solvers.noise_models.PoseNoise`) adds ``G_i S_i G_i^T`` to the residual covariance
+(:func:`pose_jacobian`); the final least-squares stage then minimises the cost with its weights'
+dependence on ``(R_X, q)`` included (:func:`_weight_gradient`), the maximum-likelihood estimate to
+first order, rather than the fixed point of reweighting that the isotropic options keep.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
 from .. import se3
 from ..errors import ConvergenceError
 
-__all__ = ["Noise", "Params", "lm", "flag", "residuals"]
+__all__ = ["Noise", "Params", "lm", "flag", "residuals", "pose_jacobian"]
 
 Params = tuple[np.ndarray, np.ndarray, np.ndarray]  # (R_X, t_X, q) of the LM state
 _LOSS_C = {"huber": 1.345, "cauchy": 2.385}  # 95 % efficiency constants, in units of the noise sd
@@ -34,17 +41,30 @@ _EYE.setflags(write=False)
 
 @dataclass(frozen=True)
 class Noise:
-    """The noise model: camera-point covariances (N, 3, 3) mm^2 (unit when unknown), tracker sigmas."""
+    """The noise model: camera-point covariances (N, 3, 3) mm^2 (unit when unknown), tracker sigmas,
+    or tracker pose covariances ``S`` (N, 6, 6) (``(w rad, rho mm)``, ``R exp([w])``, ``t + rho``)."""
 
     C: np.ndarray
     s_t: float
     s_r: float
     known: bool
+    S: np.ndarray | None = None
 
     @property
     def iso(self) -> bool:
         """Isotropic noise of unknown variance: unit information (rotations preserve it)."""
-        return not self.known and not (self.s_r or self.s_t)
+        return not self.known and not (self.s_r or self.s_t) and self.S is None
+
+    def subset(self, idx: np.ndarray) -> Noise:
+        """The model of frames ``idx``."""
+        return Noise(self.C[idx], self.s_t, self.s_r, self.known, None if self.S is None else self.S[idx])
+
+
+def pose_jacobian(T: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """``G_i = [-[q - t_i]_x R_i, I]`` (N, 3, 6): how a scope pose error ``(w, rho)`` (``R exp([w])``,
+    ``t + rho``) moves the residual ``T_i X p_i - q`` of the point ``q`` (mm)."""
+    R = T[:, :3, :3]
+    return np.concatenate([-se3.hat(q - T[:, :3, 3]) @ R, np.broadcast_to(_EYE, (len(T), 3, 3))], axis=2)
 
 
 def residuals(T: np.ndarray, p: np.ndarray, x: Params) -> np.ndarray:
@@ -71,7 +91,10 @@ def _jacobian(T: np.ndarray, pr: np.ndarray) -> np.ndarray:
 def _info(T: np.ndarray, RR: np.ndarray, q: np.ndarray, noise: Noise) -> np.ndarray:
     """Inverse residual covariances (N, 3, 3) in the tracker frame (not for isotropic noise)."""
     S = RR @ noise.C @ np.swapaxes(RR, 1, 2)
-    if noise.s_r or noise.s_t:
+    if noise.S is not None:
+        G = pose_jacobian(T, q)
+        S = S + G @ noise.S @ np.swapaxes(G, 1, 2)
+    elif noise.s_r or noise.s_t:
         H = se3.hat(q - T[:, :3, 3])
         S = S + noise.s_r**2 * H @ np.swapaxes(H, 1, 2) + noise.s_t**2 * _EYE
     return np.linalg.inv(S)
@@ -153,6 +176,26 @@ def _step(x: Params, d: np.ndarray) -> Params:
     return (_exp(d[:3]) @ Rx, tx + d[3:6], q + d[6:])
 
 
+def _weight_gradient(T: np.ndarray, x: Params, W: np.ndarray, e: np.ndarray, noise: Noise) -> np.ndarray:
+    """``(1/2) sum_i u_i^T (d V_i / d x) u_i`` (9,), ``u_i = W_i e_i``: the part of the cost's gradient that
+    comes from the weights ``W_i = V_i^-1`` depending on ``(w, q)``.
+
+    ``V_i = R_i M_i R_i^T + G_i S_i G_i^T`` with ``M_i = R_X C_i R_X^T``: ``R_X <- exp([d]) R_X`` gives
+    ``(M_i y_i) x y_i`` (``y_i = R_i^T u_i``); ``q`` enters ``G_i`` and gives ``u_i x (R_i z_i)``, ``z_i``
+    the rotation part of ``S_i G_i^T u_i``.
+    """
+    u = (W @ e[:, :, None])[:, :, 0]
+    R = T[:, :3, :3]
+    y = np.einsum("nji,nj->ni", R, u)
+    M = x[0] @ noise.C @ x[0].T
+    G = pose_jacobian(T, x[2])
+    z = np.einsum("nij,nkj,nk->ni", cast(np.ndarray, noise.S)[:, :3], G, u)
+    g = np.zeros(9)
+    g[:3] = np.cross(np.einsum("nij,nj->ni", M, y), y).sum(0)
+    g[6:] = np.cross(u, np.einsum("nij,nj->ni", R, z)).sum(0)
+    return g
+
+
 def _covariance(T: np.ndarray, p: np.ndarray, x: Params, noise: Noise) -> np.ndarray:
     """``pinv(sum J^T W J)`` (9, 9), scaled by the residual variance when the noise is unknown."""
     pr = p @ x[0].T
@@ -181,7 +224,8 @@ def lm(
     applied without re-evaluating the cost.
     """
     Ti, pi = T[inl], p[inl]
-    noise = Noise(noise.C[inl], noise.s_t, noise.s_r, noise.known)
+    noise = Noise(noise.C[inl], noise.s_t, noise.s_r, noise.known) if noise.S is None else noise.subset(inl)
+    exact = loss == "linear" and noise.S is not None  # the weights' own gradient (module docstring)
     tol_r, tol_t = (1e-11, 1e-10) if loss == "linear" else (1e-5, 1e-5)
     lam, n = 1e-6, len(Ti)
     for it in range(1, max_iter + 1):
@@ -195,6 +239,8 @@ def lm(
         )
         flat = np.swapaxes(JtW, 0, 1).reshape(9, 3 * n)
         H, g = flat @ J.reshape(3 * n, 9), flat @ e.reshape(-1)
+        if exact:
+            g = g - _weight_gradient(Ti, x, cast(np.ndarray, W), e, noise)
         scale = 1.0 + max(np.abs(x[1]).max(), np.abs(x[2]).max())
         while True:
             d = np.linalg.solve(H + lam * np.diag(np.diag(H)), -g)
@@ -203,7 +249,8 @@ def lm(
                 x = _step(x, d)
                 return x, it, (_covariance(Ti, pi, x, noise) if loss == "linear" else None)
             xn = _step(x, d)
-            if _wcost(residuals(Ti, pi, xn), W, wts) <= cost:
+            Wn = _info(Ti, Ti[:, :3, :3] @ xn[0], xn[2], noise) if exact else W
+            if _wcost(residuals(Ti, pi, xn), Wn, wts) <= cost:
                 lam = max(lam / 10.0, 1e-12)
                 break
             lam *= 10.0

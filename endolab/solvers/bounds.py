@@ -16,7 +16,31 @@ Schur complement ``F_aa - F_ab F_bb^-1 F_ba`` (= the ``aa`` block of ``F^-1``):
   ``chi^2 / dof`` (Förstner & Wrobel 2016, *Photogrammetric Computer Vision*, Sect. 4.2.3);
 * :func:`pose_rmse` -- RMS rotation (deg) and translation (mm) errors implied by a 6 x 6 pose
   covariance in the perturbation coordinates ``R = R_hat exp(w)``, ``t = t_hat + rho``: the rotation
-  error ``rot_err_deg`` is ``|w|`` to first order, so its RMS is ``sqrt(trace Sigma_ww)``.
+  error ``rot_err_deg`` is ``|w|`` to first order, so its RMS is ``sqrt(trace Sigma_ww)``;
+* :func:`sandwich_covariance` -- the covariance of an estimate whose weights assume independent
+  noise when the noise is correlated.
+
+Correlated noise (``correlated=`` of the bounds)
+------------------------------------------------
+A tracker's systematic error is smooth over its volume (:class:`~endolab.solvers.noise_models.
+SystematicField`), so poses near each other share it: the noise of the N poses has covariance
+``Sigma = blockdiag(Sigma_i) + Delta``, ``Sigma_i`` each pose's own (``tracker_noise``, which holds the
+field's share of it as well) and ``Delta`` the covariance *between* poses. A bound that treats the noise
+as independent (``Delta = 0``) is not a bound then: the shared part is partly absorbed by parameters
+it cannot be told from (a tracker-frame shift of the whole acquisition moves ``T_tracker_grid`` only),
+and an estimate can land below it. Two references replace it (``estimator=``):
+
+``"independent"`` (default)
+    The covariance of the estimator that weights each pose by ``Sigma_i^-1`` and ignores ``Delta``,
+    which is what endolab's maximum-likelihood solvers do: to first order the estimate is
+    ``F^-1 J^T W e`` (``F = J^T W J``, ``W = blockdiag(Sigma_i^-1)``), so under ``Sigma``
+    ``cov = F^-1 J^T W Sigma W J F^-1 = F^-1 + F^-1 (J^T W) Delta (W J) F^-1`` -- the sandwich
+    covariance (Huber 1967; White 1982, *Econometrica* 50:1, Eq. 3.2). It is the right reference for
+    those solvers: their error matches it, not the independent-noise bound.
+``"correlated"``
+    The Cramér-Rao bound of the correlated model, ``(J^T Sigma^-1 J)^-1`` (Kay 1993, Eq. 3.31 with a
+    full covariance): the floor of any unbiased estimator, one that modelled ``Delta`` included; at
+    most the sandwich.
 
 Problem-specific part
 ---------------------
@@ -50,6 +74,7 @@ from .handeye_model import (
     linearize,
     schur,
 )
+from .noise_models import SystematicField
 
 __all__ = [
     "fisher_information",
@@ -58,6 +83,9 @@ __all__ = [
     "crlb",
     "predicted_covariance",
     "pose_rmse",
+    "ESTIMATORS",
+    "sandwich_covariance",
+    "check_correlated",
     "CalibrationBound",
     "hand_eye_bound",
     "robot_world_bound",
@@ -65,6 +93,7 @@ __all__ = [
 ]
 
 _COND_LIMIT = 1e14  # information matrices worse conditioned than this are treated as singular
+ESTIMATORS = ("independent", "correlated")  # the references of a bound under correlated noise
 
 
 def fisher_information(jacobian: ArrayLike, noise_cov: ArrayLike | None = None) -> np.ndarray:
@@ -231,6 +260,65 @@ def pose_rmse(cov6: ArrayLike) -> tuple[float, float]:
     return float(np.degrees(np.sqrt(np.trace(C[:3, :3])))), float(np.sqrt(np.trace(C[3:, 3:])))
 
 
+def sandwich_covariance(information: ArrayLike, influence: ArrayLike, extra_cov: ArrayLike) -> np.ndarray:
+    """Covariance of a weighted least-squares estimate under more noise covariance than its weights assume.
+
+    ``F^-1 + F^-1 B Delta B^T F^-1`` (module docstring, ``"independent"``): ``F`` the information the
+    estimator's weights imply, ``B = J^T W`` mapping the extra noise into its normal equations.
+
+    Parameters
+    ----------
+    information : array_like, shape (P, P)
+        ``F = J^T W J``.
+    influence : array_like, shape (P, M)
+        ``B = J^T W`` (whitened noise: ``J^T`` of the whitened Jacobian times the whitening).
+    extra_cov : array_like, shape (M, M)
+        ``Delta``, the noise covariance the weights leave out (mm, rad as the measurements).
+
+    Returns
+    -------
+    numpy.ndarray, shape (P, P)
+
+    Raises
+    ------
+    DegenerateInputError
+        ``F`` is singular, or the result is not a covariance (``Delta`` larger than the noise the
+        weights assume: the per-pose noise must include each pose's share of the correlated part).
+    """
+    Finv = covariance_from_information(information)
+    B = as_float_array(influence, "influence", (Finv.shape[0], None))
+    D = as_float_array(extra_cov, "extra_cov", (B.shape[1], B.shape[1]))
+    K = Finv @ B
+    cov = Finv + K @ D @ K.T
+    cov = 0.5 * (cov + cov.T)
+    d = np.sqrt(np.abs(np.diag(cov))) + 1e-300
+    if np.linalg.eigvalsh(cov / np.outer(d, d))[0] <= 0:
+        raise DegenerateInputError(
+            "the correlated noise model is not a covariance: the per-pose tracker_noise must include "
+            "each pose's share of the systematic field (SystematicField.with_white(white))"
+        )
+    return cov
+
+
+def check_correlated(correlated: object, estimator: str) -> None:
+    """Check the ``correlated=`` and ``estimator=`` options of a bound (raise :class:`InputError`)."""
+    if correlated is not None and not isinstance(correlated, SystematicField):
+        raise InputError(f"correlated must be a SystematicField or None; got {type(correlated).__name__}")
+    if estimator not in ESTIMATORS:
+        raise InputError(f"estimator must be one of {ESTIMATORS}; got {estimator!r}")
+
+
+def correlated_cholesky(cov: np.ndarray) -> np.ndarray:
+    """Lower Cholesky factor of a correlated noise covariance, refusing one that is not positive definite."""
+    try:
+        return np.linalg.cholesky(cov)
+    except np.linalg.LinAlgError:
+        raise DegenerateInputError(
+            "the correlated noise covariance is not positive definite: the per-pose tracker_noise must "
+            "include each pose's share of the systematic field (SystematicField.with_white(white))"
+        ) from None
+
+
 # ==================================================================================================
 # hand-eye family
 
@@ -259,16 +347,44 @@ class CalibrationBound:
     Y_rot_rmse_deg: float
     Y_trans_rmse_mm: float
     n_poses: int
+    kind: str = "crlb"
 
 
-def _bound(prob: HandEyeProblem, X: np.ndarray, Y: np.ndarray) -> CalibrationBound:
+def _bound(
+    prob: HandEyeProblem, X: np.ndarray, Y: np.ndarray, delta: np.ndarray | None = None, estimator: str = ""
+) -> CalibrationBound:
     lin = linearize(prob, X, Y, np.zeros((prob.n, prob.nl)))
-    info = schur(lin, 0.0)[0]
-    info = 0.5 * (info + info.T)
-    cov = covariance_from_information(info)
+    S, _, Uinv_W, _ = schur(lin, 0.0)
+    info = 0.5 * (S + S.T)
+    kind = "crlb"
+    if delta is None:
+        cov = covariance_from_information(info)
+    elif estimator == "independent":
+        # the tracker prior of pose i enters the globals through P_i = Wb_i^T U_i^-1 W_i^T W_i (12 x 6)
+        P = np.swapaxes(Uinv_W, 1, 2) @ prob.info_l
+        cov, kind = sandwich_covariance(info, np.concatenate(list(P), axis=1), delta), "sandwich"
+    else:
+        info, kind = _correlated_information(lin, prob.info_l, delta), "crlb-correlated"
+        cov = covariance_from_information(info)
     xr, xt = pose_rmse(cov[:6, :6])
     yr, yt = pose_rmse(cov[6:, 6:])
-    return CalibrationBound(cov, info, xr, xt, yr, yt, prob.n)
+    return CalibrationBound(cov, info, xr, xt, yr, yt, prob.n, kind)
+
+
+def _correlated_information(lin, info_l: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """Information on the globals with true poses as nuisances whose measurement noise is correlated:
+    ``V - Wb^T (blockdiag(U_i - W_i^T W_i) + Sigma_A^-1)^-1 Wb``, ``Sigma_A = blockdiag(Sigma_i) + delta``."""
+    n = len(info_l)
+    blocks = np.zeros((n, 6, n, 6))
+    blocks[np.arange(n), :, np.arange(n), :] = np.linalg.inv(info_l)
+    L = correlated_cholesky(blocks.reshape(6 * n, 6 * n) + delta)
+    Linv = np.linalg.solve(L, np.eye(6 * n))
+    M = Linv.T @ Linv  # Sigma_A^-1
+    M = M.reshape(n, 6, n, 6)
+    M[np.arange(n), :, np.arange(n), :] += lin.U - info_l
+    Wb = lin.Wb.reshape(6 * n, -1)
+    F = lin.V - Wb.T @ np.linalg.solve(M.reshape(6 * n, 6 * n), Wb)
+    return 0.5 * (F + F.T)
 
 
 def _camera_model(
@@ -279,7 +395,7 @@ def _camera_model(
     if camera_noise is not None:
         if not isinstance(camera_noise, PoseNoise):
             raise InputError(f"camera_noise must be a PoseNoise; got {type(camera_noise).__name__}")
-        return PoseCamera(C, camera_noise.sqrt_information(len(C)))
+        return PoseCamera(C, camera_noise.sqrt_information(len(C), C))
     if not isinstance(corners, CornerObservations):
         raise InputError(f"corners must be a CornerObservations; got {type(corners).__name__}")
     if corners.n_views != len(C):
@@ -300,6 +416,8 @@ def hand_eye_bound(
     tracker_noise: PoseNoise,
     camera_noise: PoseNoise | None = None,
     corners: CornerObservations | None = None,
+    correlated: SystematicField | None = None,
+    estimator: str = "independent",
 ) -> CalibrationBound:
     """CRLB of ``T_scope_cam`` and ``T_tracker_grid`` for a static pattern (AX = XB and AX = YB).
 
@@ -320,6 +438,14 @@ def hand_eye_bound(
     corners : CornerObservations, optional
         Only its object points, camera and ``pixel_sigma_px`` are used (the information depends on
         the geometry, not on the detections).
+    correlated : SystematicField, optional
+        The tracker's systematic error, shared by nearby scope poses: adds its covariance between
+        poses (``tracker_noise`` is each pose's own total, the field's share included; see the
+        module docstring). None: the poses' errors are independent (the classical bound).
+    estimator : {"independent", "correlated"}
+        With ``correlated``: the sandwich covariance of the ML solver that treats the poses as
+        independent (``solve_hand_eye``; ``kind="sandwich"``), or the CRLB of the correlated model
+        (``kind="crlb-correlated"``).
 
     Returns
     -------
@@ -330,11 +456,13 @@ def hand_eye_bound(
     X = se3.check_T(T_scope_cam, "T_scope_cam")
     Y = se3.check_T(T_tracker_grid, "T_tracker_grid")
     _check_noise(tracker_noise, "tracker_noise")
+    check_correlated(correlated, estimator)
     C = se3.inv(X, check=False) @ se3.inv(A, check=False) @ Y
     prob = HandEyeProblem(
-        A, tracker_noise.sqrt_information(len(A)), None, None, _camera_model(C, camera_noise, corners)
+        A, tracker_noise.sqrt_information(len(A), A), None, None, _camera_model(C, camera_noise, corners)
     )
-    return _bound(prob, X, Y)
+    delta = None if correlated is None else correlated.covariance(A, between_poses_only=True)
+    return _bound(prob, X, Y, delta, estimator)
 
 
 robot_world_bound = hand_eye_bound  # AX = YB with a static pattern is the same statistical model
@@ -386,9 +514,9 @@ def axbyc_bound(
     n = len(A)
     prob = HandEyeProblem(
         A,
-        tracker_noise.sqrt_information(n),
+        tracker_noise.sqrt_information(n, A),
         B,
-        gm.sqrt_information(n),
+        gm.sqrt_information(n, B),
         _camera_model(C, camera_noise, corners),
     )
     return _bound(prob, X, Y)

@@ -10,13 +10,23 @@ CRLB; at an estimate with the measured poses, the predicted covariance of that e
 machinery of :mod:`endolab.solvers.bounds` works on dense Jacobians; these bounds use the
 block structure directly so that thousands of poses cost microseconds.
 
+With ``correlated=`` (a :class:`~endolab.solvers.noise_models.SystematicField`) the tracker errors
+of different poses are correlated through ``G_i``: the pivot and invariant-point bounds then give the
+sandwich covariance of the ML solver that ignores the correlation, or the CRLB of the correlated
+model (``estimator=``; the statistics are in :mod:`endolab.solvers.bounds`, "Correlated noise").
+
 The residual models are those of the ML estimators:
 
 * pivot (:func:`endolab.solvers.pivot.solve_pivot`, ``method="weighted"``):
-  ``e_i = R_i p_tool_tip + t_i - p_tracker_pivot``, ``Sigma_i = s_r^2 [R_i p]_x [R_i p]_x^T + s_t^2 I``;
+  ``e_i = R_i p_tool_tip + t_i - p_tracker_pivot``, ``Sigma_i = G_i C_i G_i^T`` with the pose
+  covariance ``C_i`` of ``tracker_noise`` and ``G_i = [-R_i [p]_x, I]``
+  (:func:`~endolab.solvers.pivot.tip_pose_jacobian`); the isotropic shortcut
+  ``Sigma_i = s_r^2 [R_i p]_x [R_i p]_x^T + s_t^2 I``;
 * invariant point (:func:`endolab.solvers.invariant_point.solve_invariant_point` with
-  ``cov_cam_point``): ``e_i = T_i X p_i - q``, ``Sigma_i = R_i R_X C_i R_X^T R_i^T`` (+ tracker terms);
-  parameters ``(w [rad], t_X [mm], q [mm])`` with ``R_X <- exp([w]) R_X``;
+  ``cov_cam_point``): ``e_i = T_i X p_i - q``, ``Sigma_i = R_i R_X C_i R_X^T R_i^T + G_i S_i G_i^T``
+  with the scope pose covariance ``S_i`` and ``G_i = [-[q - t_i]_x R_i, I]``
+  (:func:`point_pose_jacobian`; or the isotropic tracker sigmas); parameters
+  ``(w [rad], t_X [mm], q [mm])`` with ``R_X <- exp([w]) R_X``;
 * circle centre (:func:`endolab.solvers.rotation_centre.fit_rotation_circle`, ``"geometric"``):
   ``p_k = c + r (cos phi_k e1 + sin phi_k e2) + N(0, sigma^2 I)``, parameters ``(c, two tilts of the
   normal, r)`` and nuisances ``phi_k``.
@@ -32,9 +42,19 @@ from numpy.typing import ArrayLike
 from .. import se3
 from .._validate import as_float_array, check_positive
 from ..errors import DegenerateInputError, InputError
-from .pivot import tip_covariances
+from ._invariant_point_lm import pose_jacobian as point_pose_jacobian
+from .bounds import check_correlated, correlated_cholesky, sandwich_covariance
+from .noise_models import PoseNoise, SystematicField
+from .pivot import tip_covariances, tip_pose_jacobian
 
-__all__ = ["PointBound", "crlb_pivot", "crlb_invariant_point", "crlb_circle_centre", "information_sum"]
+__all__ = [
+    "PointBound",
+    "crlb_pivot",
+    "crlb_invariant_point",
+    "crlb_circle_centre",
+    "information_sum",
+    "point_pose_jacobian",
+]
 
 
 @dataclass(frozen=True)
@@ -50,11 +70,15 @@ class PointBound:
     rmse : dict of str to float
         ``sqrt(trace)`` of each block: the smallest achievable RMS error of that block (its unit in
         the key, e.g. ``"p_tool_tip_mm"``, ``"rot_deg"``).
+    kind : str
+        ``"crlb"`` (independent noise), ``"sandwich"`` (the covariance of the ML solver under
+        correlated noise) or ``"crlb-correlated"`` (the bound of the correlated model).
     """
 
     covariance: np.ndarray
     names: tuple
     rmse: dict
+    kind: str = "crlb"
 
 
 def information_sum(J: np.ndarray, W: np.ndarray) -> np.ndarray:
@@ -78,11 +102,64 @@ def _block_rmse(cov: np.ndarray, blocks: dict) -> dict:
     return {k: float(np.sqrt(max(np.trace(cov[s, s]), 0.0)) * f) for k, (s, f) in blocks.items()}
 
 
+def _tracker_covariances(
+    tracker_noise: PoseNoise | None, s_t: float | None, s_r: float | None, T: np.ndarray, names: tuple
+) -> np.ndarray | None:
+    """The per-pose covariances (N, 6, 6) of ``tracker_noise``, or None for the isotropic shortcut."""
+    if tracker_noise is None:
+        return None
+    if not isinstance(tracker_noise, PoseNoise):
+        raise InputError(f"tracker_noise must be a PoseNoise or None; got {type(tracker_noise).__name__}")
+    if s_t or s_r:
+        raise InputError(f"give tracker_noise or {names[0]} / {names[1]}, not both")
+    return tracker_noise.covariances(T)
+
+
+def _block_diagonal(blocks: np.ndarray) -> np.ndarray:
+    """The (N a, N b) block-diagonal matrix of (N, a, b) blocks."""
+    n, a, b = blocks.shape
+    out = np.zeros((n, a, n, b))
+    out[np.arange(n), :, np.arange(n), :] = blocks
+    return out.reshape(n * a, n * b)
+
+
+def _covariance(
+    J: np.ndarray,
+    S: np.ndarray,
+    G: np.ndarray,
+    T: np.ndarray,
+    correlated: SystematicField | None,
+    estimator: str,
+    what: str,
+) -> tuple[np.ndarray, str]:
+    """Covariance of the parameters from per-pose residuals with Jacobian ``J`` (N, 3, P) and
+    covariance ``S`` (N, 3, 3), the tracker errors entering through ``G`` (N, 3, 6); ``(cov, kind)``."""
+    W = np.linalg.inv(S)
+    F = information_sum(J, W)
+    if correlated is None:
+        return _invert(F, what), "crlb"
+    Gb = _block_diagonal(G)
+    delta = correlated.covariance(T, between_poses_only=True)
+    if estimator == "independent":
+        B = np.concatenate(list(np.swapaxes(J, 1, 2) @ W), axis=1) @ Gb  # J^T W G, (P, 6N)
+        return sandwich_covariance(F, B, delta), "sandwich"
+    L = correlated_cholesky(_block_diagonal(S) + Gb @ delta @ Gb.T)
+    Jw = np.linalg.solve(L, J.reshape(-1, J.shape[2]))
+    return _invert(Jw.T @ Jw, what), "crlb-correlated"
+
+
 # --------------------------------------------------------------------------------------------------
 
 
 def crlb_pivot(
-    T_tracker_tool: ArrayLike, p_tool_tip: ArrayLike, *, sigma_trans_mm: float, sigma_rot_rad: float
+    T_tracker_tool: ArrayLike,
+    p_tool_tip: ArrayLike,
+    *,
+    sigma_trans_mm: float | None = None,
+    sigma_rot_rad: float | None = None,
+    tracker_noise: PoseNoise | None = None,
+    correlated: SystematicField | None = None,
+    estimator: str = "independent",
 ) -> PointBound:
     """CRLB of pivot calibration under the tracker noise model of ``solve_pivot(method="weighted")``.
 
@@ -92,10 +169,18 @@ def crlb_pivot(
         True (simulation) or measured poses (mm).
     p_tool_tip : array_like, shape (3,)
         True (or estimated) tip in the tool frame (mm).
-    sigma_trans_mm : float
-        Tracker translation noise per axis (mm), > 0.
-    sigma_rot_rad : float
-        Tracker rotation noise per axis (rad), tracker-frame perturbation ``exp([w]) R``.
+    sigma_trans_mm : float, optional
+        Isotropic tracker translation noise per axis (mm), > 0 (the shortcut of ``tracker_noise``).
+    sigma_rot_rad : float, optional
+        Isotropic tracker rotation noise per axis (rad).
+    tracker_noise : PoseNoise, optional
+        The tracker's pose noise, any form (a function of the pose is evaluated at these poses);
+        with ``correlated``, each pose's total (the field's share included).
+    correlated : SystematicField, optional
+        The systematic error shared by nearby poses (module docstring).
+    estimator : {"independent", "correlated"}
+        With ``correlated``: the sandwich covariance of ``solve_pivot(..., tracker_noise=...)``, which
+        treats the poses as independent, or the CRLB of the correlated model.
 
     Returns
     -------
@@ -107,11 +192,20 @@ def crlb_pivot(
     if T.ndim != 3:
         raise InputError(f"T_tracker_tool must be a stack (N, 4, 4); got shape {T.shape}")
     p = as_float_array(p_tool_tip, "p_tool_tip", (3,))
-    s_t = check_positive(sigma_trans_mm, "sigma_trans_mm")
-    s_r = check_positive(sigma_rot_rad, "sigma_rot_rad", allow_zero=True)
-    W = np.linalg.inv(tip_covariances(T, p, s_t, s_r))
+    check_correlated(correlated, estimator)
+    names = ("sigma_trans_mm", "sigma_rot_rad")
+    C = _tracker_covariances(tracker_noise, sigma_trans_mm, sigma_rot_rad, T, names)
+    G = tip_pose_jacobian(T, p)
+    if C is not None:
+        S = G @ C @ np.swapaxes(G, 1, 2)
+    elif sigma_trans_mm is None or sigma_rot_rad is None:
+        raise InputError("crlb_pivot needs tracker_noise=PoseNoise(...), or sigma_trans_mm and sigma_rot_rad")
+    else:
+        s_t = check_positive(sigma_trans_mm, "sigma_trans_mm")
+        s_r = check_positive(sigma_rot_rad, "sigma_rot_rad", allow_zero=True)
+        S = tip_covariances(T, p, s_t, s_r)
     J = np.concatenate([T[:, :3, :3], -np.broadcast_to(np.eye(3), (len(T), 3, 3))], axis=2)
-    cov = _invert(information_sum(J, W), "pivot")
+    cov, kind = _covariance(J, S, G, T, correlated, estimator, "pivot")
     names = (
         "p_tool_tip_x_mm",
         "p_tool_tip_y_mm",
@@ -124,6 +218,7 @@ def crlb_pivot(
         cov,
         names,
         _block_rmse(cov, {"p_tool_tip_mm": (slice(0, 3), 1.0), "p_tracker_pivot_mm": (slice(3, 6), 1.0)}),
+        kind,
     )
 
 
@@ -135,6 +230,9 @@ def crlb_invariant_point(
     cov_cam_point: ArrayLike,
     sigma_tracker_trans_mm: float = 0.0,
     sigma_tracker_rot_rad: float = 0.0,
+    tracker_noise: PoseNoise | None = None,
+    correlated: SystematicField | None = None,
+    estimator: str = "independent",
 ) -> PointBound:
     """CRLB of invariant-point hand-eye calibration (paper 002, Eq. 3) with camera-point noise.
 
@@ -149,7 +247,16 @@ def crlb_invariant_point(
     cov_cam_point : array_like, shape (3, 3) or (N, 3, 3)
         Covariance of the triangulated point in the camera frame (mm^2).
     sigma_tracker_trans_mm, sigma_tracker_rot_rad : float
-        Optional tracker pose noise.
+        Optional isotropic tracker pose noise (the shortcut of ``tracker_noise``).
+    tracker_noise : PoseNoise, optional
+        The scope pose noise, any form (a function of the pose is evaluated at these poses); with
+        ``correlated``, each pose's total.
+    correlated : SystematicField, optional
+        The systematic tracker error shared by nearby poses (module docstring); needs
+        ``tracker_noise``.
+    estimator : {"independent", "correlated"}
+        With ``correlated``: the sandwich covariance of ``solve_invariant_point``, or the CRLB of the
+        correlated model.
 
     Returns
     -------
@@ -168,19 +275,27 @@ def crlb_invariant_point(
         raise InputError(f"cov_cam_point must be (3, 3) or one per pose ({len(T)}); got {len(C)}")
     s_t = check_positive(sigma_tracker_trans_mm, "sigma_tracker_trans_mm", allow_zero=True)
     s_r = check_positive(sigma_tracker_rot_rad, "sigma_tracker_rot_rad", allow_zero=True)
+    check_correlated(correlated, estimator)
+    names = ("sigma_tracker_trans_mm", "sigma_tracker_rot_rad")
+    Cs = _tracker_covariances(tracker_noise, s_t, s_r, T, names)
+    if correlated is not None and Cs is None:
+        raise InputError("correlated= needs tracker_noise=PoseNoise(...): each pose's own tracker noise")
     R, Rx = T[:, :3, :3], X[:3, :3]
     T_cam_tracker = se3.inv(T @ X)
     p_cam = np.einsum("nij,j->ni", T_cam_tracker[:, :3, :3], q) + T_cam_tracker[:, :3, 3]
     RR = R @ Rx
     S = RR @ C @ np.swapaxes(RR, 1, 2)
-    if s_t or s_r:
+    G = point_pose_jacobian(T, q)
+    if Cs is not None:
+        S = S + G @ Cs @ np.swapaxes(G, 1, 2)
+    elif s_t or s_r:
         H = se3.hat(q - T[:, :3, 3])
         S = S + s_r**2 * H @ np.swapaxes(H, 1, 2) + s_t**2 * np.eye(3)
     J = np.empty((len(T), 3, 9))
     J[:, :, :3] = -R @ se3.hat(p_cam @ Rx.T)
     J[:, :, 3:6] = R
     J[:, :, 6:] = -np.eye(3)
-    cov = _invert(information_sum(J, np.linalg.inv(S)), "invariant-point")
+    cov, kind = _covariance(J, S, G, T, correlated, estimator, "invariant-point")
     names = (
         "w_x_rad",
         "w_y_rad",
@@ -197,7 +312,8 @@ def crlb_invariant_point(
         "t_scope_cam_mm": (slice(3, 6), 1.0),
         "p_tracker_point_mm": (slice(6, 9), 1.0),
     }
-    return PointBound(cov, names, _block_rmse(cov, blocks))
+    return PointBound(cov, names, _block_rmse(cov, blocks), kind)
+
 
 
 def crlb_circle_centre(

@@ -348,7 +348,7 @@ def pose_information(
             "pass poses that see the whole pattern"
         )
     cam = CornerCamera(CornerObservations(P, uv, camera, pixel_sigma_px))
-    prob = HandEyeProblem(A, tracker_noise.sqrt_information(len(A)), None, None, cam)
+    prob = HandEyeProblem(A, tracker_noise.sqrt_information(len(A), A), None, None, cam)
     loc = np.zeros((len(A), 6))
     _, H, _ = cam.normal(C)
     Dg, Dl = chain_jacobians(prob, X, Y, loc, C)

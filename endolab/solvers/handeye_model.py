@@ -6,8 +6,9 @@ The solvers :func:`~endolab.solvers.handeye.solve_hand_eye`,
 :mod:`endolab.solvers.bounds` use this one model; the module docstring of
 :mod:`endolab.solvers.handeye` states it. Here live:
 
-* what was measured and how noisy: :class:`PoseNoise` (tracked and camera poses) and
-  :class:`CornerObservations` (raw corners through a camera model);
+* what was measured and how noisy: :class:`PoseNoise` (tracked and camera poses; defined in
+  :mod:`endolab.solvers.noise_models` with the other noise models) and :class:`CornerObservations`
+  (raw corners through a camera model);
 * the perturbation of the noise model, ``T (+) (w, rho) = (R exp(w), t + rho)`` (:func:`boxplus`,
   :func:`boxminus`), and its SO(3) kernels (:func:`log_rotation`, :func:`polar`,
   :func:`quat_multiply`);
@@ -36,6 +37,7 @@ from .._validate import as_float_array, check_positive
 from ..camera import CameraModel, project_points
 from ..errors import ConvergenceError, DegenerateInputError, InputError
 from ._common import check_threshold
+from .noise_models import PoseNoise, sqrt_information
 
 __all__ = [
     "MIN_ROTATION_DEG",
@@ -68,68 +70,6 @@ _H_TRANS = 1e-4  # finite-difference step of the corner Jacobians, mm
 
 # ==================================================================================================
 # noise models and raw observations
-
-
-@dataclass(frozen=True, eq=False)
-class PoseNoise:
-    """Gaussian noise of measured poses: ``R_meas = R_true exp(w)``, ``t_meas = t_true + rho``.
-
-    ``w`` (rad) is the rotation error in the body (``src``) frame, ``rho`` (mm) the translation error
-    in the ``dst`` frame. Give either the two isotropic standard deviations or a full covariance.
-
-    Parameters
-    ----------
-    rot_sigma_rad : float, optional
-        Standard deviation of each component of ``w``, rad (> 0).
-    trans_sigma_mm : float, optional
-        Standard deviation of each component of ``rho``, mm (> 0).
-    covariance : array_like, shape (6, 6) or (N, 6, 6), optional
-        Covariance of ``(w, rho)``, rad^2, rad mm, mm^2; one per pose or shared.
-    """
-
-    rot_sigma_rad: float | None = None
-    trans_sigma_mm: float | None = None
-    covariance: np.ndarray | None = None
-
-    def __post_init__(self) -> None:
-        have_sigmas = self.rot_sigma_rad is not None or self.trans_sigma_mm is not None
-        if have_sigmas == (self.covariance is not None):
-            raise InputError(
-                "PoseNoise needs either rot_sigma_rad and trans_sigma_mm, or covariance (6, 6); got "
-                + ("both" if have_sigmas else "neither")
-            )
-        if have_sigmas:
-            if self.rot_sigma_rad is None or self.trans_sigma_mm is None:
-                raise InputError("PoseNoise needs both rot_sigma_rad and trans_sigma_mm")
-            s_r = check_positive(self.rot_sigma_rad, "rot_sigma_rad")
-            s_t = check_positive(self.trans_sigma_mm, "trans_sigma_mm")
-            cov = np.diag([s_r**2] * 3 + [s_t**2] * 3)
-        else:
-            cov = np.array(as_float_array(self.covariance, "covariance", (6, 6), batch=True))
-            _check_spd(cov, "covariance")
-        cov.setflags(write=False)
-        object.__setattr__(self, "covariance", cov)
-
-    def sqrt_information(self, n: int) -> np.ndarray:
-        """Whitening matrices ``W`` with ``W^T W = covariance^-1``, shape (n, 6, 6)."""
-        covariance = cast(np.ndarray, self.covariance)  # never None after __post_init__
-        cov = covariance if covariance.ndim == 3 else np.broadcast_to(covariance, (n, 6, 6))
-        if len(cov) != n:
-            raise InputError(
-                f"PoseNoise.covariance holds {len(cov)} covariances for {n} poses; pass one or {n}"
-            )
-        return sqrt_information(np.linalg.inv(cov))
-
-
-def _check_spd(cov: np.ndarray, name: str) -> None:
-    sym = np.abs(cov - np.swapaxes(cov, -1, -2)).max()
-    if sym > 1e-9 * max(np.abs(cov).max(), 1e-300) or np.any(np.linalg.eigvalsh(cov) <= 0):
-        raise InputError(f"{name} must be symmetric positive definite")
-
-
-def sqrt_information(info: np.ndarray) -> np.ndarray:
-    """``W`` with ``W^T W = info`` (upper Cholesky factor), stacked."""
-    return np.swapaxes(np.linalg.cholesky(info), -1, -2)
 
 
 @dataclass(frozen=True, eq=False)

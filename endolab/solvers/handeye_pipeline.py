@@ -427,14 +427,14 @@ def _build_problem(inp: HandEyeInputs, *, pose_level: bool = False) -> HandEyePr
     if inp.tracker_noise is None or (inp.camera_noise is None and inp.corners is None):
         return None
     n = len(inp.A)
-    WA = inp.tracker_noise.sqrt_information(n)
+    WA = inp.tracker_noise.sqrt_information(n, inp.A)
     # gridmarker_noise defaults to tracker_noise (check_inputs): never None here
-    WB = None if inp.B is None else cast(PoseNoise, inp.gridmarker_noise).sqrt_information(n)
+    WB = None if inp.B is None else cast(PoseNoise, inp.gridmarker_noise).sqrt_information(n, inp.B)
     camera: PoseCamera | CornerCamera
     if inp.corners is not None and not pose_level:
         camera = CornerCamera(inp.corners)
     elif inp.camera_noise is not None:
-        camera = PoseCamera(inp.C, inp.camera_noise.sqrt_information(n))
+        camera = PoseCamera(inp.C, inp.camera_noise.sqrt_information(n, inp.C))
     else:  # corners, pose level: the covariance of each camera pose implied by its corners
         _, H, _ = CornerCamera(cast(CornerObservations, inp.corners)).normal(inp.C)
         camera = PoseCamera(inp.C, sqrt_information(H + 1e-12 * np.eye(6)))

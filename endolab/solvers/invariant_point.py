@@ -17,7 +17,14 @@ paper solves Eq. 3 by Levenberg-Marquardt from ``X = I``, ``q = 0``. endolab
   residual is whitened by ``Sigma_i = R_i R_X C_i R_X^T R_i^T`` (+ an optional tracker noise term); this
   equals the camera-frame Mahalanobis residual ``p_cam_point[i] - (T_i X)^-1 q``, so the estimate is the
   maximum-likelihood one under Gaussian point noise and reaches
-  :func:`endolab.solvers.bounds_points.crlb_invariant_point`;
+  :func:`endolab.solvers.bounds_points.crlb_invariant_point`. The tracker noise is either isotropic
+  (``sigma_tracker_trans_mm``, ``sigma_tracker_rot_rad``) or any
+  :class:`~endolab.solvers.noise_models.PoseNoise` (``tracker_noise``: a full ``(6, 6)`` or
+  ``(N, 6, 6)`` covariance, or a function of the pose): its term is ``G_i S_i G_i^T`` with
+  ``G_i = [-[q - t_i]_x R_i, I]``, and with ``tracker_noise`` the final stage minimises the weighted
+  cost with the weights' dependence on ``(R_X, q)`` included (the Gauss-Helmert cost, maximum
+  likelihood to first order with the true poses as nuisances), where the isotropic options keep the
+  fixed point of reweighting, as endolab always computed it;
 * optionally uses a robust loss (Huber or Cauchy, iteratively reweighted; with unknown noise the
   scale is re-estimated at every iteration from the camera-frame residuals, per axis, by the MAD, so
   the fixed point does not depend on the start and anisotropic triangulation noise is not mistaken for
@@ -49,6 +56,7 @@ from ..camera import CameraModel, project_points
 from ..errors import DegenerateInputError, InputError
 from ._common import check_choice
 from ._invariant_point_lm import Noise, Params, flag, lm, residuals
+from .noise_models import PoseNoise
 from .pivot import rotation_spread_deg
 
 __all__ = [
@@ -117,6 +125,7 @@ def solve_invariant_point(
     cov_cam_point: ArrayLike | None = None,
     sigma_tracker_trans_mm: float = 0.0,
     sigma_tracker_rot_rad: float = 0.0,
+    tracker_noise: PoseNoise | None = None,
     loss: str = "linear",
     outlier_sigma: float = 5.0,
     init: str = "linear",
@@ -137,7 +146,10 @@ def solve_invariant_point(
         with unknown variance (the paper's plain least squares).
     sigma_tracker_trans_mm, sigma_tracker_rot_rad : float
         Optional tracker pose noise (translation mm, rotation per axis rad) added to the residual
-        covariance (it moves the point by ``w x (q - t_i)``).
+        covariance (it moves the point by ``w x (q - t_i)``): the shortcut of ``tracker_noise``.
+    tracker_noise : PoseNoise, optional
+        The scope pose noise, any form (a function of the pose is evaluated at the measured poses);
+        the estimate is then the maximum-likelihood one (module docstring). Not with the sigmas.
     loss : {"linear", "huber", "cauchy"}
         Robust loss on the whitened per-frame residual norm (iteratively reweighted).
     outlier_sigma : float
@@ -169,12 +181,25 @@ def solve_invariant_point(
     C = _check_cov(cov_cam_point, len(T))
     s_t = check_positive(sigma_tracker_trans_mm, "sigma_tracker_trans_mm", allow_zero=True)
     s_r = check_positive(sigma_tracker_rot_rad, "sigma_tracker_rot_rad", allow_zero=True)
+    _check_tracker_noise(tracker_noise, s_t, s_r)
+    S = None if tracker_noise is None else np.ascontiguousarray(tracker_noise.covariances(T))
     check_choice(loss, LOSSES, "loss")
     check_positive(outlier_sigma, "outlier_sigma")
     x0 = _start(T, p, init, T_scope_cam0, p_tracker_point0)
-    return _solve(
-        T, p, x0, Noise(C, s_t, s_r, known=cov_cam_point is not None), loss, outlier_sigma, max_iter
-    )
+    noise = Noise(C, s_t, s_r, cov_cam_point is not None, S)
+    return _solve(T, p, x0, noise, loss, outlier_sigma, max_iter)
+
+
+def _check_tracker_noise(tracker_noise: object, s_t: float, s_r: float) -> None:
+    if tracker_noise is None:
+        return
+    if not isinstance(tracker_noise, PoseNoise):
+        raise InputError(f"tracker_noise must be a PoseNoise or None; got {type(tracker_noise).__name__}")
+    if s_t or s_r:
+        raise InputError(
+            "give tracker_noise or sigma_tracker_trans_mm / sigma_tracker_rot_rad, not both "
+            "(PoseNoise(rot_sigma_rad=..., trans_sigma_mm=...) is the isotropic model)"
+        )
 
 
 def _solve(
@@ -428,6 +453,10 @@ class ProgressiveInvariantPoint:
         Passed to :func:`solve_invariant_point` (``cov_cam_point`` here is one (3, 3) for all frames;
         per-frame covariances can be given to :meth:`add`). Few frames with an outlier can need
         several hundred LM iterations: raise ``max_iter`` there.
+    tracker_noise : PoseNoise, optional
+        Passed to :func:`solve_invariant_point`: isotropic, one (6, 6) covariance, or a function of
+        the pose (evaluated once per frame, at :meth:`add`); not a per-frame (N, 6, 6) stack, since
+        the frames arrive one at a time.
     """
 
     def __init__(
@@ -444,6 +473,7 @@ class ProgressiveInvariantPoint:
         sigma_tracker_trans_mm: float = 0.0,
         sigma_tracker_rot_rad: float = 0.0,
         max_iter: int = 100,
+        tracker_noise: PoseNoise | None = None,
     ) -> None:
         if camera is not None and not isinstance(camera, CameraModel):
             raise InputError(
@@ -467,6 +497,15 @@ class ProgressiveInvariantPoint:
         self._outlier_sigma = check_positive(outlier_sigma, "outlier_sigma")
         self._s_t = check_positive(sigma_tracker_trans_mm, "sigma_tracker_trans_mm", allow_zero=True)
         self._s_r = check_positive(sigma_tracker_rot_rad, "sigma_tracker_rot_rad", allow_zero=True)
+        _check_tracker_noise(tracker_noise, self._s_t, self._s_r)
+        if tracker_noise is not None and not tracker_noise.is_function:
+            if cast(np.ndarray, tracker_noise.covariance).ndim == 3:
+                raise InputError(
+                    "ProgressiveInvariantPoint takes tracker_noise with one (6, 6) covariance or a "
+                    "function of the pose: the frames arrive one at a time"
+                )
+        self._tracker_noise = tracker_noise
+        self._S = np.empty((0, 6, 6))
         self._max_iter = int(max_iter)
         self._T = np.empty((0, 4, 4))
         self._p = np.empty((0, 3))
@@ -536,10 +575,18 @@ class ProgressiveInvariantPoint:
         if self._has_cov is not None and (C is not None) != self._has_cov:
             raise InputError("give cov_cam_point for every frame or for none")
         self._has_cov = C is not None
+        if self._tracker_noise is not None:
+            self._append_tracker(self._tracker_noise.covariances(T[None])[0])
         self._append(T, p, np.eye(3) if C is None else C)
         step = self._solve()
         self._history.append(step)
         return step
+
+    def _append_tracker(self, S: np.ndarray) -> None:
+        """Store the tracker covariance (6, 6) of the frame about to be appended (buffers doubling)."""
+        if self._n == len(self._S):
+            self._S = np.concatenate([self._S, np.zeros((max(16, 2 * len(self._S)) - len(self._S), 6, 6))])
+        self._S[self._n] = S
 
     def _append(self, T: np.ndarray, p: np.ndarray, C: np.ndarray) -> None:
         """Amortised O(1) append: the buffers double when full."""
@@ -568,7 +615,8 @@ class ProgressiveInvariantPoint:
                 last.p_tracker_point.copy(),
             )
         )
-        noise = Noise(C, self._s_t, self._s_r, known=bool(self._has_cov))
+        S = None if self._tracker_noise is None else self._S[:n]
+        noise = Noise(C, self._s_t, self._s_r, bool(self._has_cov), S)
         res = _solve(T, p, x0, noise, self._loss, self._outlier_sigma, self._max_iter)
         self._last = res
         fwd, bwd = self._errors(res)

@@ -16,11 +16,20 @@ Methods (Yaniv 2015, "Which pivot calibration?", Proc. SPIE 9415, 941527):
     RANSAC over minimal 3-pose samples of the algebraic system, inliers by tip residual, then the
     algebraic fit on the inliers; needs ``rng``.
 ``"weighted"``
-    Generalised least squares under a tracker noise model: pose ``i``'s tip residual has covariance
-    ``Sigma_i = sigma_rot^2 [R_i p]_x [R_i p]_x^T + sigma_trans^2 I`` (a rotation error of the marker
-    moves a tip at distance ``|p|`` by ``sigma_rot |p|`` across the tool axis, not along it), iterated
-    because ``Sigma_i`` depends on ``p``. With this noise model it is the maximum-likelihood
-    estimate; it reaches the Cramer-Rao bound of :func:`endolab.solvers.bounds_points.crlb_pivot`.
+    Generalised least squares under a tracker noise model. A pose error ``(w, rho)`` (the
+    convention of :class:`~endolab.solvers.noise_models.PoseNoise`: ``R exp([w])``, ``t + rho``) moves
+    the tip residual by ``G_i (w, rho)``, ``G_i = [-R_i [p]_x, I]``, so pose ``i``'s residual has
+    covariance ``Sigma_i = G_i C_i G_i^T`` for a pose covariance ``C_i``. With the isotropic
+    sigmas (``sigma_trans_mm``, ``sigma_rot_rad``: ``Sigma_i = sigma_rot^2 [R_i p]_x [R_i p]_x^T +
+    sigma_trans^2 I``, a rotation error of the marker moves a tip at distance ``|p|`` by
+    ``sigma_rot |p|`` across the tool axis, not along it) the weights are iterated because ``Sigma_i``
+    depends on ``p`` (the fixed point of reweighting, as endolab always computed it). With
+    ``tracker_noise`` (a :class:`~endolab.solvers.noise_models.PoseNoise`: isotropic, a full
+    ``(6, 6)`` or ``(N, 6, 6)`` covariance or a function of the pose) the estimate minimises
+    ``sum_i e_i^T Sigma_i(p)^-1 e_i`` itself, the dependence of ``Sigma_i`` on ``p`` included (the
+    Gauss-Helmert cost: the maximum-likelihood estimate to first order in the noise, with the true
+    poses as nuisances); reweighting stops short of it by a few per cent of the bound. It reaches the
+    Cramer-Rao bound of :func:`endolab.solvers.bounds_points.crlb_pivot`.
 """
 
 from __future__ import annotations
@@ -32,14 +41,23 @@ from numpy.typing import ArrayLike
 
 from .. import se3
 from .._validate import check_positive, check_rng
-from ..errors import DegenerateInputError, InputError
+from ..errors import ConvergenceError, DegenerateInputError, InputError
 from ._common import check_choice, sample_triples
+from .noise_models import PoseNoise
 
-__all__ = ["PivotResult", "solve_pivot", "pivot_rotation_spread_deg", "tip_covariances", "PIVOT_METHODS"]
+__all__ = [
+    "PivotResult",
+    "solve_pivot",
+    "pivot_rotation_spread_deg",
+    "tip_covariances",
+    "tip_pose_jacobian",
+    "PIVOT_METHODS",
+]
 
 PIVOT_METHODS = ("algebraic", "sphere", "ransac", "weighted")
 _MIN_POSES = 4
 _MIN_SPREAD_DEG = 2.0  # rotation spread (deg) below which a direction of the tip is unobservable
+_SIGMA_TRANS_MM, _SIGMA_ROT_RAD = 0.25, 0.005  # the default isotropic model of "weighted"
 
 
 @dataclass(frozen=True)
@@ -81,13 +99,14 @@ class PivotResult:
 
 def solve_pivot(
     T_tracker_tool: ArrayLike,
-    method: str = "algebraic",
+    method: str | None = None,
     *,
     rng: np.random.Generator | None = None,
     inlier_threshold_mm: float | None = None,
     n_iter: int = 200,
-    sigma_trans_mm: float = 0.25,
-    sigma_rot_rad: float = 0.005,
+    sigma_trans_mm: float | None = None,
+    sigma_rot_rad: float | None = None,
+    tracker_noise: PoseNoise | None = None,
 ) -> PivotResult:
     """Pivot calibration from tracked tool poses (Yaniv 2015).
 
@@ -95,8 +114,8 @@ def solve_pivot(
     ----------
     T_tracker_tool : array_like, shape (N, 4, 4)
         Tool poses: map tool coordinates (mm) to tracker coordinates (mm); N >= 4.
-    method : {"algebraic", "sphere", "ransac", "weighted"}
-        See the module docstring.
+    method : {"algebraic", "sphere", "ransac", "weighted"}, optional
+        See the module docstring. Default ``"weighted"`` with ``tracker_noise``, else ``"algebraic"``.
     rng : numpy.random.Generator, optional
         Required for ``"ransac"``.
     inlier_threshold_mm : float, optional
@@ -105,10 +124,14 @@ def solve_pivot(
         fixed number does not suit every tool).
     n_iter : int
         ``"ransac"``: number of minimal samples.
-    sigma_trans_mm, sigma_rot_rad : float
-        ``"weighted"``: tracker noise model (translation, mm; rotation per axis, rad). Only their ratio
-        matters for the estimate. Defaults: 0.25 mm (NDI Polaris RMS, data sheet) and 0.005 rad
-        (0.25 mm marker noise over a 50 mm marker baseline).
+    sigma_trans_mm, sigma_rot_rad : float, optional
+        ``"weighted"``: isotropic tracker noise model (translation, mm; rotation per axis, rad), the
+        shortcut of ``tracker_noise``. Only their ratio matters for the estimate. Defaults: 0.25 mm
+        (NDI Polaris RMS, data sheet) and 0.005 rad (0.25 mm marker noise over a 50 mm marker baseline).
+    tracker_noise : PoseNoise, optional
+        ``"weighted"``: the tracker's pose noise (any form of
+        :class:`~endolab.solvers.noise_models.PoseNoise`; a function of the pose is evaluated at the
+        measured poses); the estimate is then the maximum-likelihood one (module docstring).
 
     Returns
     -------
@@ -129,7 +152,7 @@ def solve_pivot(
             f"T_tracker_tool needs at least {_MIN_POSES} poses (N, 4, 4); got {got}. Record the tool "
             "while pivoting it about its tip"
         )
-    check_choice(method, PIVOT_METHODS, "method")
+    method = _check_noise_options(method, sigma_trans_mm, sigma_rot_rad, tracker_noise)
     spread = rotation_spread_deg(T[:, :3, :3])
     _check_spread(spread)
     inl = np.ones(len(T), dtype=bool)
@@ -144,15 +167,41 @@ def solve_pivot(
         else:
             thr = check_positive(inlier_threshold_mm, "inlier_threshold_mm")
         p, q, inl = _ransac(T, rng, thr, int(n_iter))
+    elif tracker_noise is not None:
+        p, q = _maximum_likelihood(T, tracker_noise.covariances(T))
     else:
         p, q = _weighted(
             T,
-            check_positive(sigma_trans_mm, "sigma_trans_mm", allow_zero=True),
-            check_positive(sigma_rot_rad, "sigma_rot_rad", allow_zero=True),
+            check_positive(
+                _SIGMA_TRANS_MM if sigma_trans_mm is None else sigma_trans_mm,
+                "sigma_trans_mm",
+                allow_zero=True,
+            ),
+            check_positive(
+                _SIGMA_ROT_RAD if sigma_rot_rad is None else sigma_rot_rad, "sigma_rot_rad", allow_zero=True
+            ),
         )
     res = _residuals(T, p, q)
     rms = float(np.sqrt(np.mean(np.sum(res[inl] ** 2, axis=1))))
     return PivotResult(p, q, rms, rms / np.sqrt(3.0), res, inl, spread, method, len(T))
+
+
+def _check_noise_options(
+    method: str | None, sigma_trans_mm: float | None, sigma_rot_rad: float | None, tracker_noise: object
+) -> str:
+    """The method, after checking that the noise options fit it."""
+    if tracker_noise is None:
+        return check_choice("algebraic" if method is None else method, PIVOT_METHODS, "method")
+    if not isinstance(tracker_noise, PoseNoise):
+        raise InputError(f"tracker_noise must be a PoseNoise; got {type(tracker_noise).__name__}")
+    if method not in (None, "weighted"):
+        raise InputError(f"tracker_noise is used by method='weighted' only; got method={method!r}")
+    if sigma_trans_mm is not None or sigma_rot_rad is not None:
+        raise InputError(
+            "give tracker_noise or the isotropic sigma_trans_mm / sigma_rot_rad, not both "
+            "(PoseNoise(rot_sigma_rad=..., trans_sigma_mm=...) is the isotropic model)"
+        )
+    return "weighted"
 
 
 def pivot_rotation_spread_deg(T_tracker_tool: ArrayLike) -> np.ndarray:
@@ -292,6 +341,51 @@ def tip_covariances(
     return S + sigma_trans_mm**2 * np.eye(3)
 
 
+def tip_pose_jacobian(T: np.ndarray, p_tool_tip: np.ndarray) -> np.ndarray:
+    """``G_i = d e_i / d (w, rho) = [-R_i [p]_x, I]`` (N, 3, 6): how a pose error moves the tip residual.
+
+    The pose error is that of :class:`~endolab.solvers.noise_models.PoseNoise` (``R exp([w])``,
+    ``t + rho``), so a pose covariance ``C_i`` gives the tip residual covariance ``G_i C_i G_i^T``.
+    """
+    R = T[:, :3, :3]
+    return np.concatenate([-R @ se3.hat(p_tool_tip), np.broadcast_to(np.eye(3), (len(T), 3, 3))], axis=2)
+
+
+def _normal_matrix(R: np.ndarray, W: np.ndarray) -> np.ndarray:
+    """``sum_i [R_i, -I]^T W_i [R_i, -I]`` (6, 6)."""
+    RtW = np.einsum("nji,njk->nik", R, W)
+    H = np.zeros((6, 6))
+    H[:3, :3] = np.einsum("nij,njk->ik", RtW, R)
+    H[:3, 3:] = -RtW.sum(0)
+    H[3:, :3] = H[:3, 3:].T
+    H[3:, 3:] = W.sum(0)
+    return H
+
+
+def _maximum_likelihood(T: np.ndarray, C: np.ndarray, max_iter: int = 100) -> tuple[np.ndarray, np.ndarray]:
+    """Minimise ``f = sum_i e_i^T V_i(p)^-1 e_i``, ``V_i = G_i C_i G_i^T``, by Gauss-Newton with the exact
+    gradient (the dependence of ``V_i`` on ``p`` included), from the algebraic fit.
+
+    With ``u_i = V_i^-1 e_i``, ``y_i = R_i^T u_i`` and ``z_i`` the rotation part of ``C_i G_i^T u_i``,
+    ``(1/2) df/dp = sum_i (R_i^T u_i - y_i x z_i)`` and ``(1/2) df/dq = -sum_i u_i``; the step uses the
+    Gauss-Newton matrix ``sum_i J_i^T V_i^-1 J_i``, ``J_i = [R_i, -I]``.
+    """
+    p, q = _algebraic(T)
+    R = T[:, :3, :3]
+    for _ in range(max_iter):
+        G = tip_pose_jacobian(T, p)
+        W = np.linalg.inv(G @ C @ np.swapaxes(G, 1, 2))
+        u = np.einsum("nij,nj->ni", W, _residuals(T, p, q))
+        y = np.einsum("nji,nj->ni", R, u)
+        z = np.einsum("nij,nkj,nk->ni", C[:, :3], G, u)
+        g = np.r_[y.sum(0) - np.cross(y, z).sum(0), -u.sum(0)]
+        d = np.linalg.solve(_normal_matrix(R, W), -g)
+        p, q = p + d[:3], q + d[3:]
+        if np.linalg.norm(d) < 1e-12 * max(1.0, float(np.linalg.norm(p)), float(np.linalg.norm(q))):
+            return p, q
+    raise ConvergenceError(f"weighted pivot calibration did not converge in {max_iter} iterations")
+
+
 def _weighted(T: np.ndarray, s_t: float, s_r: float, n_iter: int = 10) -> tuple[np.ndarray, np.ndarray]:
     if s_t == 0 and s_r == 0:
         raise InputError("sigma_trans_mm and sigma_rot_rad cannot both be 0 for method='weighted'")
@@ -300,12 +394,8 @@ def _weighted(T: np.ndarray, s_t: float, s_r: float, n_iter: int = 10) -> tuple[
     for _ in range(n_iter):
         W = np.linalg.inv(tip_covariances(T, p, max(s_t, 1e-9 * s_r), s_r))
         # normal equations of sum_i |[R_i, -I] x + t_i|^2_{W_i}
+        H = _normal_matrix(R, W)
         RtW = np.einsum("nji,njk->nik", R, W)
-        H = np.zeros((6, 6))
-        H[:3, :3] = np.einsum("nij,njk->ik", RtW, R)
-        H[:3, 3:] = -RtW.sum(0)
-        H[3:, :3] = H[:3, 3:].T
-        H[3:, 3:] = W.sum(0)
         t = T[:, :3, 3]
         g = np.r_[-np.einsum("nij,nj->i", RtW, t), np.einsum("nij,nj->i", W, t)]
         x = np.linalg.solve(H, g)

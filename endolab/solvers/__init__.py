@@ -13,6 +13,7 @@ module                    problem
 :mod:`.handeye`           AX = XB (``T_scope_cam``): Tsai, Park, Daniilidis, Kronecker, OpenCV; ML; robust
 :mod:`.robot_world`       AX = YB (``T_scope_cam``, ``T_tracker_grid``): Li, Shah, Kronecker
 :mod:`.axbyc`             AX = BYC, paper 001 (``T_scope_cam``, ``T_gridmarker_grid``)
+:mod:`.noise_models`      tracked-pose noise: PoseNoise (covariance or function of the pose), SystematicField
 :mod:`.handeye_model`     the hand-eye family's measurement model (noise, corners, linearisation, Schur)
 :mod:`.handeye_pipeline`  the hand-eye family's closed form -> robust -> ML -> diagnostics pipeline
 :mod:`.pivot`             pivot calibration (``p_tool_tip``, ``p_tracker_pivot``)
@@ -27,6 +28,7 @@ from .axbyc import AXBYC_METHODS, solve_axbyc
 from .camera_calib import calibrate_camera, calibrate_stereo, triangulate
 from .handeye import HAND_EYE_METHODS, CornerObservations, PoseNoise, motion_diversity, solve_hand_eye
 from .invariant_point import InvariantPointBase, ProgressiveInvariantPoint, solve_invariant_point
+from .noise_models import SystematicField
 from .pivot import PIVOT_METHODS, solve_pivot
 from .pnp import solve_pnp
 from .robot_world import ROBOT_WORLD_METHODS, solve_robot_world
@@ -42,6 +44,7 @@ __all__ = [
     "SICGates",
     "solve_hand_eye",
     "PoseNoise",
+    "SystematicField",
     "CornerObservations",
     "motion_diversity",
     "HAND_EYE_METHODS",

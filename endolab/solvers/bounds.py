@@ -36,7 +36,10 @@ and an estimate can land below it. Two references replace it (``estimator=``):
     ``F^-1 J^T W e`` (``F = J^T W J``, ``W = blockdiag(Sigma_i^-1)``), so under ``Sigma``
     ``cov = F^-1 J^T W Sigma W J F^-1 = F^-1 + F^-1 (J^T W) Delta (W J) F^-1`` -- the sandwich
     covariance (Huber 1967; White 1982, *Econometrica* 50:1, Eq. 3.2). It is the right reference for
-    those solvers: their error matches it, not the independent-noise bound.
+    those solvers: their error matches it, not the independent-noise bound. If the solver was given
+    other per-pose covariances than the true ones (``weighting=``, e.g. a pooled estimate), ``W`` is
+    theirs and ``Delta`` also holds ``blockdiag(Sigma_i - Sigma_w,i)``; the result is sensitive to
+    the weights when the shared part dominates, so pass the ones the solver used.
 ``"correlated"``
     The Cramér-Rao bound of the correlated model, ``(J^T Sigma^-1 J)^-1`` (Kay 1993, Eq. 3.31 with a
     full covariance): the floor of any unbiased estimator, one that modelled ``Delta`` included; at
@@ -86,6 +89,7 @@ __all__ = [
     "ESTIMATORS",
     "sandwich_covariance",
     "check_correlated",
+    "noise_excess",
     "CalibrationBound",
     "hand_eye_bound",
     "robot_world_bound",
@@ -300,12 +304,38 @@ def sandwich_covariance(information: ArrayLike, influence: ArrayLike, extra_cov:
     return cov
 
 
-def check_correlated(correlated: object, estimator: str) -> None:
-    """Check the ``correlated=`` and ``estimator=`` options of a bound (raise :class:`InputError`)."""
+def check_correlated(correlated: object, estimator: str, weighting: object = None) -> None:
+    """Check the ``correlated=``, ``estimator=`` and ``weighting=`` options of a bound (raise
+    :class:`InputError`)."""
     if correlated is not None and not isinstance(correlated, SystematicField):
         raise InputError(f"correlated must be a SystematicField or None; got {type(correlated).__name__}")
     if estimator not in ESTIMATORS:
         raise InputError(f"estimator must be one of {ESTIMATORS}; got {estimator!r}")
+    if weighting is not None and not isinstance(weighting, PoseNoise):
+        raise InputError(f"weighting must be a PoseNoise or None; got {type(weighting).__name__}")
+
+
+def noise_excess(
+    T: np.ndarray,
+    tracker_noise: PoseNoise,
+    weighting: PoseNoise | None,
+    correlated: SystematicField | None,
+    estimator: str,
+) -> np.ndarray | None:
+    """``Delta`` (6N, 6N): the pose-noise covariance at poses ``T`` beyond the per-pose covariances the
+    estimate is weighted by -- the field's between-pose part and, for ``estimator="independent"``,
+    ``tracker_noise - weighting`` on the diagonal blocks (module docstring). None when there is none
+    (the classical bound)."""
+    if correlated is None and (weighting is None or estimator == "correlated"):
+        return None
+    n = len(T)
+    delta = (
+        np.zeros((6 * n, 6 * n)) if correlated is None else correlated.covariance(T, between_poses_only=True)
+    )
+    if weighting is not None and estimator == "independent":
+        d = delta.reshape(n, 6, n, 6)
+        d[np.arange(n), :, np.arange(n), :] += tracker_noise.covariances(T) - weighting.covariances(T)
+    return delta
 
 
 def correlated_cholesky(cov: np.ndarray) -> np.ndarray:
@@ -418,6 +448,7 @@ def hand_eye_bound(
     corners: CornerObservations | None = None,
     correlated: SystematicField | None = None,
     estimator: str = "independent",
+    weighting: PoseNoise | None = None,
 ) -> CalibrationBound:
     """CRLB of ``T_scope_cam`` and ``T_tracker_grid`` for a static pattern (AX = XB and AX = YB).
 
@@ -446,6 +477,10 @@ def hand_eye_bound(
         With ``correlated``: the sandwich covariance of the ML solver that treats the poses as
         independent (``solve_hand_eye``; ``kind="sandwich"``), or the CRLB of the correlated model
         (``kind="crlb-correlated"``).
+    weighting : PoseNoise, optional
+        ``estimator="independent"``: the per-pose tracker noise the solver was given, where it is not
+        ``tracker_noise`` (e.g. a covariance pooled over devices); the result is then that solver's
+        sandwich covariance. Default: ``tracker_noise``.
 
     Returns
     -------
@@ -456,12 +491,13 @@ def hand_eye_bound(
     X = se3.check_T(T_scope_cam, "T_scope_cam")
     Y = se3.check_T(T_tracker_grid, "T_tracker_grid")
     _check_noise(tracker_noise, "tracker_noise")
-    check_correlated(correlated, estimator)
+    check_correlated(correlated, estimator, weighting)
     C = se3.inv(X, check=False) @ se3.inv(A, check=False) @ Y
+    delta = noise_excess(A, tracker_noise, weighting, correlated, estimator)
+    weights = weighting if weighting is not None and estimator == "independent" else tracker_noise
     prob = HandEyeProblem(
-        A, tracker_noise.sqrt_information(len(A), A), None, None, _camera_model(C, camera_noise, corners)
+        A, weights.sqrt_information(len(A), A), None, None, _camera_model(C, camera_noise, corners)
     )
-    delta = None if correlated is None else correlated.covariance(A, between_poses_only=True)
     return _bound(prob, X, Y, delta, estimator)
 
 

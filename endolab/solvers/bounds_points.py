@@ -43,7 +43,7 @@ from .. import se3
 from .._validate import as_float_array, check_positive
 from ..errors import DegenerateInputError, InputError
 from ._invariant_point_lm import pose_jacobian as point_pose_jacobian
-from .bounds import check_correlated, correlated_cholesky, sandwich_covariance
+from .bounds import check_correlated, correlated_cholesky, noise_excess, sandwich_covariance
 from .noise_models import PoseNoise, SystematicField
 from .pivot import tip_covariances, tip_pose_jacobian
 
@@ -123,23 +123,44 @@ def _block_diagonal(blocks: np.ndarray) -> np.ndarray:
     return out.reshape(n * a, n * b)
 
 
+def _options(
+    tracker_noise: PoseNoise | None,
+    weighting: PoseNoise | None,
+    correlated: SystematicField | None,
+    estimator: str,
+    T: np.ndarray,
+) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """``(Delta (6N, 6N) or None, the weighting's pose covariances (N, 6, 6) or None)``."""
+    check_correlated(correlated, estimator, weighting)
+    if tracker_noise is None:
+        if correlated is not None or weighting is not None:
+            raise InputError(
+                "correlated= and weighting= need tracker_noise=PoseNoise(...), each pose's own noise"
+            )
+        return None, None
+    delta = noise_excess(T, tracker_noise, weighting, correlated, estimator)
+    use = weighting is not None and estimator == "independent"
+    return delta, weighting.covariances(T) if use else None
+
+
 def _covariance(
     J: np.ndarray,
     S: np.ndarray,
     G: np.ndarray,
-    T: np.ndarray,
-    correlated: SystematicField | None,
+    delta: np.ndarray | None,
     estimator: str,
     what: str,
+    S_w: np.ndarray | None = None,
 ) -> tuple[np.ndarray, str]:
     """Covariance of the parameters from per-pose residuals with Jacobian ``J`` (N, 3, P) and
-    covariance ``S`` (N, 3, 3), the tracker errors entering through ``G`` (N, 3, 6); ``(cov, kind)``."""
-    W = np.linalg.inv(S)
+    covariance ``S`` (N, 3, 3), the tracker errors entering through ``G`` (N, 3, 6), ``Delta`` of
+    :func:`~endolab.solvers.bounds.noise_excess` in pose space and the residual covariances ``S_w``
+    the estimate is weighted by (default ``S``); ``(cov, kind)``."""
+    W = np.linalg.inv(S if S_w is None else S_w)
     F = information_sum(J, W)
-    if correlated is None:
+    if delta is None:
         return _invert(F, what), "crlb"
     Gb = _block_diagonal(G)
-    delta = correlated.covariance(T, between_poses_only=True)
     if estimator == "independent":
         B = np.concatenate(list(np.swapaxes(J, 1, 2) @ W), axis=1) @ Gb  # J^T W G, (P, 6N)
         return sandwich_covariance(F, B, delta), "sandwich"
@@ -160,6 +181,7 @@ def crlb_pivot(
     tracker_noise: PoseNoise | None = None,
     correlated: SystematicField | None = None,
     estimator: str = "independent",
+    weighting: PoseNoise | None = None,
 ) -> PointBound:
     """CRLB of pivot calibration under the tracker noise model of ``solve_pivot(method="weighted")``.
 
@@ -181,6 +203,9 @@ def crlb_pivot(
     estimator : {"independent", "correlated"}
         With ``correlated``: the sandwich covariance of ``solve_pivot(..., tracker_noise=...)``, which
         treats the poses as independent, or the CRLB of the correlated model.
+    weighting : PoseNoise, optional
+        The tracker noise the solver was given where it is not ``tracker_noise`` (its sandwich
+        covariance, ``estimator="independent"``); see :func:`~endolab.solvers.bounds.hand_eye_bound`.
 
     Returns
     -------
@@ -192,9 +217,9 @@ def crlb_pivot(
     if T.ndim != 3:
         raise InputError(f"T_tracker_tool must be a stack (N, 4, 4); got shape {T.shape}")
     p = as_float_array(p_tool_tip, "p_tool_tip", (3,))
-    check_correlated(correlated, estimator)
     names = ("sigma_trans_mm", "sigma_rot_rad")
     C = _tracker_covariances(tracker_noise, sigma_trans_mm, sigma_rot_rad, T, names)
+    delta, Cw = _options(tracker_noise, weighting, correlated, estimator, T)
     G = tip_pose_jacobian(T, p)
     if C is not None:
         S = G @ C @ np.swapaxes(G, 1, 2)
@@ -205,7 +230,8 @@ def crlb_pivot(
         s_r = check_positive(sigma_rot_rad, "sigma_rot_rad", allow_zero=True)
         S = tip_covariances(T, p, s_t, s_r)
     J = np.concatenate([T[:, :3, :3], -np.broadcast_to(np.eye(3), (len(T), 3, 3))], axis=2)
-    cov, kind = _covariance(J, S, G, T, correlated, estimator, "pivot")
+    Sw = None if Cw is None else G @ Cw @ np.swapaxes(G, 1, 2)
+    cov, kind = _covariance(J, S, G, delta, estimator, "pivot", Sw)
     names = (
         "p_tool_tip_x_mm",
         "p_tool_tip_y_mm",
@@ -233,6 +259,7 @@ def crlb_invariant_point(
     tracker_noise: PoseNoise | None = None,
     correlated: SystematicField | None = None,
     estimator: str = "independent",
+    weighting: PoseNoise | None = None,
 ) -> PointBound:
     """CRLB of invariant-point hand-eye calibration (paper 002, Eq. 3) with camera-point noise.
 
@@ -257,6 +284,9 @@ def crlb_invariant_point(
     estimator : {"independent", "correlated"}
         With ``correlated``: the sandwich covariance of ``solve_invariant_point``, or the CRLB of the
         correlated model.
+    weighting : PoseNoise, optional
+        The tracker noise the solver was given where it is not ``tracker_noise`` (as for
+        :func:`crlb_pivot`).
 
     Returns
     -------
@@ -275,17 +305,16 @@ def crlb_invariant_point(
         raise InputError(f"cov_cam_point must be (3, 3) or one per pose ({len(T)}); got {len(C)}")
     s_t = check_positive(sigma_tracker_trans_mm, "sigma_tracker_trans_mm", allow_zero=True)
     s_r = check_positive(sigma_tracker_rot_rad, "sigma_tracker_rot_rad", allow_zero=True)
-    check_correlated(correlated, estimator)
     names = ("sigma_tracker_trans_mm", "sigma_tracker_rot_rad")
     Cs = _tracker_covariances(tracker_noise, s_t, s_r, T, names)
-    if correlated is not None and Cs is None:
-        raise InputError("correlated= needs tracker_noise=PoseNoise(...): each pose's own tracker noise")
+    delta, Cw = _options(tracker_noise, weighting, correlated, estimator, T)
     R, Rx = T[:, :3, :3], X[:3, :3]
     T_cam_tracker = se3.inv(T @ X)
     p_cam = np.einsum("nij,j->ni", T_cam_tracker[:, :3, :3], q) + T_cam_tracker[:, :3, 3]
     RR = R @ Rx
     S = RR @ C @ np.swapaxes(RR, 1, 2)
     G = point_pose_jacobian(T, q)
+    Sw = None if Cw is None else S + G @ Cw @ np.swapaxes(G, 1, 2)
     if Cs is not None:
         S = S + G @ Cs @ np.swapaxes(G, 1, 2)
     elif s_t or s_r:
@@ -295,7 +324,7 @@ def crlb_invariant_point(
     J[:, :, :3] = -R @ se3.hat(p_cam @ Rx.T)
     J[:, :, 3:6] = R
     J[:, :, 6:] = -np.eye(3)
-    cov, kind = _covariance(J, S, G, T, correlated, estimator, "invariant-point")
+    cov, kind = _covariance(J, S, G, delta, estimator, "invariant-point", Sw)
     names = (
         "w_x_rad",
         "w_y_rad",
@@ -313,7 +342,6 @@ def crlb_invariant_point(
         "p_tracker_point_mm": (slice(6, 9), 1.0),
     }
     return PointBound(cov, names, _block_rmse(cov, blocks), kind)
-
 
 
 def crlb_circle_centre(

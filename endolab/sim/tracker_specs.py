@@ -226,6 +226,11 @@ class OpticalTrackerSpec:
         sphere is still used.
     source : str
         Where the numbers come from.
+    accuracy_ci95_mm : float or None
+        The data sheet's second accuracy figure: the 3-D single-marker error that 95 % of the
+        measurements stay below ("95 % CI"), mm; None where no figure is known. Not used by the
+        simulator (its field is scaled to the RMS); :func:`endolab.sim.tracker_noise.datasheet_pose_noise`
+        turns either figure into a noise model.
     """
 
     name: str
@@ -240,11 +245,13 @@ class OpticalTrackerSpec:
     correlation_length_mm: float | None = None
     max_marker_angle_deg: float = 90.0
     source: str = ""
+    accuracy_ci95_mm: float | None = None
 
     def __post_init__(self):
         _check_nonneg(
             self, "accuracy_rms_mm", "jitter_rms_mm", "lateral_growth_exponent", "depth_growth_exponent"
         )
+        _check_optional(self, "accuracy_ci95_mm")
         check_positive(self.update_rate_hz, "update_rate_hz")
         if not np.isfinite(self.depth_to_lateral_ratio) or self.depth_to_lateral_ratio <= 0:
             raise InputError(
@@ -276,6 +283,9 @@ class EMTrackerSpec:
     reference_distance_mm, correlation_length_mm : float or None
         As in :class:`OpticalTrackerSpec`.
     source : str
+    accuracy_pos_ci95_mm, accuracy_rot_ci95_deg : float or None
+        The data sheet's 95 % figures of the position (3-D, mm) and orientation (angle, deg) error;
+        None where no figure is known (see :attr:`OpticalTrackerSpec.accuracy_ci95_mm`).
     """
 
     name: str
@@ -289,8 +299,11 @@ class EMTrackerSpec:
     reference_distance_mm: float | None = None
     correlation_length_mm: float | None = None
     source: str = ""
+    accuracy_pos_ci95_mm: float | None = None
+    accuracy_rot_ci95_deg: float | None = None
 
     def __post_init__(self):
+        _check_optional(self, "accuracy_pos_ci95_mm", "accuracy_rot_ci95_deg")
         _check_nonneg(
             self,
             "accuracy_pos_rms_mm",
@@ -309,6 +322,12 @@ def _check_nonneg(spec, *names: str) -> None:
         is_number = isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool)
         if not is_number or not np.isfinite(value) or value < 0:
             raise InputError(f"{type(spec).__name__}.{name} must be a finite number >= 0; got {value!r}")
+
+
+def _check_optional(spec, *names: str) -> None:
+    for name in names:
+        if getattr(spec, name) is not None:
+            _check_nonneg(spec, name)
 
 
 def _fill_volume_defaults(spec) -> None:
@@ -338,6 +357,8 @@ POLARIS_VICRA = OpticalTrackerSpec(
     name="NDI Polaris Vicra",
     volume=_vicra_volume(),
     accuracy_rms_mm=0.25,  # Polaris Vicra User Guide rev. 2 (IL-1070100, 2005), App. A.1: 3-D RMS <= 0.25 mm
+    # 0.35 mm 95 % CI: NDI's Vicra figure as commonly quoted beside the 0.25 mm (data sheet not retrieved)
+    accuracy_ci95_mm=0.35,
     jitter_rms_mm=_OPTICAL_JITTER_MM,  # Butz et al. 2023, IR trackers 0.08-0.10 mm (not a data-sheet value)
     update_rate_hz=20.0,  # Vicra update rate 20 Hz (NDI; as stated in issue 3, not re-verified)
     depth_to_lateral_ratio=_OPTICAL_DEPTH_RATIO,  # assumption (triangulation argument)
@@ -348,6 +369,7 @@ POLARIS_SPECTRA = OpticalTrackerSpec(
     name="NDI Polaris Spectra (pyramid)",
     volume=_spectra_volume(2400.0, "Polaris Spectra pyramid"),
     accuracy_rms_mm=0.25,  # NDI Spectra 0.25 mm RMS, pyramid (as in issue 3; data sheet not retrieved)
+    accuracy_ci95_mm=0.35,  # NDI Spectra pyramid 95 % CI as commonly quoted (data sheet not retrieved)
     jitter_rms_mm=_OPTICAL_JITTER_MM,  # Butz et al. 2023
     update_rate_hz=60.0,  # Spectra 60 Hz (NDI; MITK IlluminationActivationRate 20/30/60 Hz)
     depth_to_lateral_ratio=_OPTICAL_DEPTH_RATIO,
@@ -358,6 +380,7 @@ POLARIS_SPECTRA_EXTENDED = OpticalTrackerSpec(
     name="NDI Polaris Spectra (extended pyramid)",
     volume=_spectra_volume(3000.0, "Polaris Spectra extended pyramid"),
     accuracy_rms_mm=0.30,  # NDI Spectra extended pyramid ~0.30 mm RMS (issue 3; data sheet not retrieved)
+    accuracy_ci95_mm=0.50,  # NDI Spectra extended pyramid 95 % CI as commonly quoted (not retrieved)
     jitter_rms_mm=_OPTICAL_JITTER_MM,
     update_rate_hz=60.0,
     depth_to_lateral_ratio=_OPTICAL_DEPTH_RATIO,
@@ -370,6 +393,7 @@ POLARIS_VEGA = OpticalTrackerSpec(
     # exists but its volume drawing was not readable to us).
     volume=_spectra_volume(2400.0, "Polaris Vega pyramid (Spectra geometry assumed)"),
     accuracy_rms_mm=0.12,  # Vega class 0.12 mm RMS (as in issue 3; data sheet not retrieved)
+    accuracy_ci95_mm=0.20,  # Vega pyramid 95 % CI as commonly quoted (data sheet not retrieved)
     jitter_rms_mm=_OPTICAL_JITTER_MM,
     update_rate_hz=60.0,  # Vega ST 60 Hz (assumption for the class; XT models run faster)
     depth_to_lateral_ratio=_OPTICAL_DEPTH_RATIO,
@@ -390,6 +414,9 @@ AURORA_PLANAR_CUBE = EMTrackerSpec(
     name="NDI Aurora, planar FG, cube volume",
     volume=_planar_cube_volume(),
     accuracy_pos_rms_mm=0.48,  # 6-DOF, planar FG cube volume: the often-quoted NDI figure (issue 3)
+    # 95 % CI beside the RMS, as commonly quoted for the planar FG cube (data sheet not retrieved)
+    accuracy_pos_ci95_mm=0.88,
+    accuracy_rot_ci95_deg=0.48,
     # idem. Cross-check, not the same metric: Hummel et al. 2005 (Med Phys 32:2371, abstract) found a
     # relative rotation error of 0.51 deg for a (first-generation, planar-FG) Aurora on a machined circle.
     accuracy_rot_rms_deg=0.30,

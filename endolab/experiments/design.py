@@ -32,9 +32,20 @@ Set-up (every number here is an ASSUMPTION of this study unless a source is give
 * **Tracker noise model** (for ``ml``, ``robust`` and the bound): the covariance of the marker pose
   error at this trial's true poses, pooled over 8 reference devices (other systematic fields, with
   jitter) of the same model -- what a lab would measure by characterising its tracker. The bound
-  (:func:`~endolab.solvers.bounds.hand_eye_bound`) treats it as independent from pose to pose; within
-  one device the systematic error is smooth, hence correlated between nearby poses, which is one
-  reason the achieved error differs from the bound (both are reported).
+  (:func:`~endolab.solvers.bounds.hand_eye_bound`, ``crlb_*``) treats it as independent from pose to
+  pose. Within one device the systematic error is smooth, hence shared by nearby poses: a shared
+  error partly cancels (a common shift moves ``T_tracker_grid`` only) and partly does not average out
+  over poses, so the ML error can land below that bound with few poses and far above it with many.
+* **Bounds with the shared error** (``sandwich_*``, ``crlb_*_correlated``): the simulator's systematic
+  field as a Gaussian process (:func:`endolab.sim.tracker_noise.systematic_field`, the kernel of its
+  random Fourier features, correlation length ``correlation_length_mm`` of the spec) beside the
+  simulator's per-pose noise (:func:`endolab.sim.tracker_noise.tracker_pose_noise`: jitter plus each
+  pose's share of the field). ``sandwich_*`` is the first-order covariance of the ML solver that
+  weights the poses as independent by the pooled covariance, which is what ``ml`` does: the reference
+  its error is compared with (``hand_eye_bound(..., correlated=..., weighting=pooled)``; the weights
+  matter, since the shared part is what they leave out). ``crlb_*_correlated`` is the Cramér-Rao bound
+  of the correlated model, the floor of any unbiased solver, one that modelled the correlation
+  included (``estimator="correlated"``).
 * **Tip error**: the error of the camera centre (the endoscope's distal tip) in the marker frame,
   ``|t_est - t_true|`` of ``T_scope_cam`` (mm); the bound on its RMS is the CRLB's
   ``X_trans_rmse_mm``.
@@ -59,6 +70,7 @@ from ..errors import EndolabError, InputError
 from ..patterns import Chessboard
 from ..sim.endoscopes import FORWARD_0
 from ..sim.error_maps import pooled_pose_noise
+from ..sim.tracker_noise import systematic_field, tracker_pose_noise
 from ..sim.trackers import GENERIC_SCOPE_TOOL, POLARIS_SPECTRA, OpticalTracker
 from ..solvers.bounds import hand_eye_bound
 from ..solvers.handeye import CornerObservations, motion_diversity, solve_hand_eye
@@ -72,6 +84,7 @@ __all__ = [
     "design_summary",
     "design_panels",
     "recommendation",
+    "bound_comparison",
 ]
 
 TRACKER = POLARIS_SPECTRA
@@ -193,7 +206,9 @@ def handeye_design_trial(params: dict, seed) -> dict:
     dict
         ``tip_err_mm_<s>``, ``rot_err_deg_<s>``, ``failed_<s>`` for ``s`` in :data:`SOLVERS`
         (errors NaN when the solver raised); ``flagged_robust`` (poses the robust solver excluded);
-        ``crlb_tip_mm``, ``crlb_rot_deg``; ``n_glitched`` (true outlier poses); ``max_rotation_deg``
+        ``crlb_tip_mm``, ``crlb_rot_deg`` (independent poses); ``sandwich_tip_mm``,
+        ``sandwich_rot_deg`` and ``crlb_tip_mm_correlated``, ``crlb_rot_deg_correlated`` (the shared
+        systematic field, module docstring); ``n_glitched`` (true outlier poses); ``max_rotation_deg``
         and ``axis_spread_deg`` of the poses (:func:`~endolab.solvers.handeye.motion_diversity`);
         ``marker_distance_mm`` (mean distance of the marker from the tracker).
     """
@@ -223,9 +238,9 @@ def handeye_design_trial(params: dict, seed) -> dict:
             row.update(
                 {f"tip_err_mm_{kind}": math.nan, f"rot_err_deg_{kind}": math.nan, f"failed_{kind}": True}
             )
-    b = hand_eye_bound(
-        A0, X, _tracker_grid(float(params["distance_mm"])), tracker_noise=noise, corners=corners
-    )
+    Y = _tracker_grid(float(params["distance_mm"]))
+    b = hand_eye_bound(A0, X, Y, tracker_noise=noise, corners=corners)
+    row.update(_correlated_bounds(A0, X, Y, corners, noise))
     rot, spread_axes = motion_diversity(A0)
     row.update(
         crlb_tip_mm=float(b.X_trans_rmse_mm),
@@ -236,6 +251,23 @@ def handeye_design_trial(params: dict, seed) -> dict:
         marker_distance_mm=float(np.linalg.norm(A0[:, :3, 3], axis=1).mean()),
     )
     return row
+
+
+def _correlated_bounds(A0, X, Y, corners, pooled) -> dict:
+    """``sandwich_*`` (of the solver weighted by ``pooled``) and ``crlb_*_correlated`` of the module
+    docstring, at the true poses."""
+    model = tracker_pose_noise(TRACKER, TOOL)
+    field = systematic_field(TRACKER, TOOL)
+    s = hand_eye_bound(A0, X, Y, tracker_noise=model, corners=corners, correlated=field, weighting=pooled)
+    c = hand_eye_bound(
+        A0, X, Y, tracker_noise=model, corners=corners, correlated=field, estimator="correlated"
+    )
+    return {
+        "sandwich_tip_mm": float(s.X_trans_rmse_mm),
+        "sandwich_rot_deg": float(s.X_rot_rmse_deg),
+        "crlb_tip_mm_correlated": float(c.X_trans_rmse_mm),
+        "crlb_rot_deg_correlated": float(c.X_rot_rmse_deg),
+    }
 
 
 # ---- the study -------------------------------------------------------------------------------------
@@ -277,6 +309,14 @@ def design_study(fast: bool = False, *, trials: int | None = None, seed: int = 4
 # ---- analysis --------------------------------------------------------------------------------------
 
 _KEYS = list(NOMINAL)
+_BOUNDS = (
+    "crlb_tip_mm",
+    "crlb_rot_deg",
+    "sandwich_tip_mm",
+    "sandwich_rot_deg",
+    "crlb_tip_mm_correlated",
+    "crlb_rot_deg_correlated",
+)
 
 
 def _rms(v: pd.Series) -> float:
@@ -298,7 +338,9 @@ def design_summary(results: pd.DataFrame) -> pd.DataFrame:
     pandas.DataFrame
         One row per grid point: ``n_trials``, ``n_errors`` (trials that raised), and for each solver
         ``tip_rmse_mm_<s>``, ``rot_rmse_deg_<s>``, ``fail_rate_<s>``; ``crlb_tip_mm``,
-        ``crlb_rot_deg`` (RMS of the per-trial bounds); mean ``axis_spread_deg``, ``max_rotation_deg``.
+        ``crlb_rot_deg`` and, where the results have them, ``sandwich_tip_mm``, ``sandwich_rot_deg``,
+        ``crlb_tip_mm_correlated``, ``crlb_rot_deg_correlated`` (RMS of the per-trial bounds); mean
+        ``axis_spread_deg``, ``max_rotation_deg``.
     """
     missing = [k for k in _KEYS if k not in results.columns]
     if missing:
@@ -314,8 +356,9 @@ def design_summary(results: pd.DataFrame) -> pd.DataFrame:
             row[f"tip_rmse_mm_{s}"] = _rms(o[f"tip_err_mm_{s}"]) if len(o) else math.nan
             row[f"rot_rmse_deg_{s}"] = _rms(o[f"rot_err_deg_{s}"]) if len(o) else math.nan
             row[f"fail_rate_{s}"] = float(o[f"failed_{s}"].astype(bool).mean()) if len(o) else math.nan
-        for c in ("crlb_tip_mm", "crlb_rot_deg"):
-            row[c] = _rms(o[c]) if len(o) else math.nan
+        for c in _BOUNDS:
+            if c in results.columns:  # stores written before the correlated bounds lack them
+                row[c] = _rms(o[c]) if len(o) else math.nan
         for c in ("axis_spread_deg", "max_rotation_deg"):
             row[c] = float(o[c].mean()) if len(o) else math.nan
         rows.append(row)
@@ -399,6 +442,58 @@ def recommendation(summary: pd.DataFrame, target_tip_mm: float, *, solver: str =
 
 
 _NAMES = {"closed": "closed-form", "ml": "ML", "robust": "robust ML"}
+
+
+def bound_comparison(results: pd.DataFrame, *, solver: str = "ml") -> pd.DataFrame:
+    """Each grid point's RMS tip error of ``solver``, with its sampling interval, beside the references.
+
+    The interval is the normal approximation to the mean of the squared errors (``mean +- 1.96 sd /
+    sqrt(n)``, its square root), rough for 40 trials with a skewed error distribution but enough to
+    tell sampling from a bound that is not one.
+
+    Parameters
+    ----------
+    results : pandas.DataFrame
+        Rows of :func:`handeye_design_trial` with the correlated bounds (this endolab version).
+    solver : {"closed", "ml", "robust"}
+
+    Returns
+    -------
+    pandas.DataFrame
+        The grid keys; ``n``, the trials used; ``tip_rmse_mm`` with ``tip_rmse_lo_mm`` and
+        ``tip_rmse_hi_mm`` (95 %); the RMS references ``crlb_tip_mm`` (independent poses),
+        ``sandwich_tip_mm`` (the shared systematic field: the solver's own covariance) and
+        ``crlb_tip_mm_correlated`` (its floor); ``ratio_independent`` and ``ratio_sandwich`` (error /
+        reference); ``below_independent``, ``below_sandwich``, ``below_floor``: the whole interval
+        lies below that reference.
+    """
+    if solver not in SOLVERS:
+        raise InputError(f"solver must be one of {SOLVERS}; got {solver!r}")
+    need = [*_KEYS, f"tip_err_mm_{solver}", "sandwich_tip_mm", "crlb_tip_mm_correlated"]
+    if any(c not in results.columns for c in need):
+        raise InputError(
+            "results lack the correlated bounds; run design_study() with this endolab version "
+            "(endolab.studies.load_results)"
+        )
+    ok = results[results.status == "ok"] if "status" in results.columns else results
+    rows = []
+    for key, g in ok.groupby(_KEYS, sort=True):
+        e2 = g[f"tip_err_mm_{solver}"].to_numpy(float) ** 2
+        e2 = e2[np.isfinite(e2)]
+        half = 1.959964 * e2.std(ddof=1) / math.sqrt(len(e2)) if len(e2) > 1 else math.nan
+        row = dict(zip(_KEYS, key, strict=True), n=len(e2), tip_rmse_mm=math.sqrt(e2.mean()))
+        row["tip_rmse_lo_mm"] = math.sqrt(max(e2.mean() - half, 0.0))
+        row["tip_rmse_hi_mm"] = math.sqrt(e2.mean() + half)
+        for c in ("crlb_tip_mm", "sandwich_tip_mm", "crlb_tip_mm_correlated"):
+            row[c] = _rms(g[c])
+        rows.append(row)
+    out = pd.DataFrame(rows)
+    out["ratio_independent"] = out.tip_rmse_mm / out.crlb_tip_mm
+    out["ratio_sandwich"] = out.tip_rmse_mm / out.sandwich_tip_mm
+    out["below_independent"] = out.tip_rmse_hi_mm < out.crlb_tip_mm
+    out["below_sandwich"] = out.tip_rmse_hi_mm < out.sandwich_tip_mm
+    out["below_floor"] = out.tip_rmse_hi_mm < out.crlb_tip_mm_correlated
+    return out
 
 
 def _distance_words(dist: pd.DataFrame, col: str) -> list[str]:

@@ -1,7 +1,8 @@
 """Figures of Monte-Carlo studies: the hand-eye design study of ``notebooks/40_design_study.ipynb``.
 
 - :func:`plot_sweep` -- RMS errors of several solvers against one swept parameter, the Cramér-Rao
-  bound dashed beside them.
+  bound for independent poses dashed beside them and, where the table has it, the ML solver's
+  covariance under the shared systematic field (``sandwich_tip_mm``) dotted.
 - :func:`plot_poses_spread` -- error against the number of poses, one line per rotation spread.
 - :func:`plot_design_study` -- the four panels: poses, spread, distance, outlier rate.
 
@@ -52,7 +53,7 @@ def plot_sweep(
     ----------
     table : pandas.DataFrame
         One row per value of ``x``: ``tip_rmse_mm_<solver>`` (or ``rot_rmse_deg_<solver>``) and
-        ``crlb_tip_mm`` (or ``crlb_rot_deg``).
+        ``crlb_tip_mm`` (or ``crlb_rot_deg``); optionally ``sandwich_tip_mm`` (``sandwich_rot_deg``).
     x : str
         The swept column.
     solvers : sequence of str
@@ -85,6 +86,9 @@ def plot_sweep(
             label=_SOLVER_LABELS.get(s, s),
         )
     ax.plot(xs, table[bound], ls="--", color="0.3", label="Cramér-Rao bound")
+    shared = bound.replace("crlb", "sandwich")
+    if shared in table.columns:
+        ax.plot(xs, table[shared], ls=":", color="0.3", label="ML with the shared systematic error")
     if target is not None:
         ax.axhline(target, color=_CYCLE[3], ls=":", lw=1, label=f"target {target:g} {unit}")
     ax.set_yscale("log")
@@ -100,7 +104,8 @@ def plot_sweep(
 def plot_poses_spread(table, *, solver="ml", target=None, ax=None, title=None):
     """RMS tip error of ``solver`` against the number of poses, one line per rotation spread.
 
-    The bound of each spread is dashed in the same colour.
+    The bound of each spread (independent poses) is dashed in the same colour, the ML solver's
+    covariance with the shared systematic error (``sandwich_tip_mm``, where given) dotted.
     """
     col = f"tip_rmse_mm_{solver}"
     _need(table, ["n_poses", "spread_deg", col, "crlb_tip_mm"])
@@ -110,6 +115,8 @@ def plot_poses_spread(table, *, solver="ml", target=None, ax=None, title=None):
         g = g.sort_values("n_poses")
         ax.plot(g.n_poses, g[col], marker="o", color=c, label=f"spread {spread:g} deg")
         ax.plot(g.n_poses, g.crlb_tip_mm, ls="--", color=c, lw=1)
+        if "sandwich_tip_mm" in g.columns:
+            ax.plot(g.n_poses, g.sandwich_tip_mm, ls=":", color=c, lw=1.2)
     if target is not None:
         ax.axhline(target, color="0.2", ls=":", lw=1, label=f"target {target:g} mm")
     ax.set_xscale("log")
@@ -120,7 +127,7 @@ def plot_poses_spread(table, *, solver="ml", target=None, ax=None, title=None):
     _plain_ticks(ax.yaxis)
     ax.set_xlabel(_LABELS["n_poses"])
     ax.set_ylabel("RMS tip error (mm)")
-    ax.set_title(title or f"{_SOLVER_LABELS.get(solver, solver)} (dashed: bound)")
+    ax.set_title(title or f"{_SOLVER_LABELS.get(solver, solver)} (dashed: bound; dotted: shared error)")
     ax.legend(fontsize="small")
     return ax
 

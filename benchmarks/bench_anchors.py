@@ -30,8 +30,10 @@ Per method: rotation / translation error of the estimate (median, 90th percentil
 (error above ``FAIL_FACTOR`` = 5 times that trial's bound, in rotation or translation, or an
 exception) with its Wilson 95 % interval, the CPU time per solve (one clean problem per N: a warm-up
 round, then the methods called round-robin, median), and the Cramér-Rao bound of endolab's bounds
-given the same covariances (RMS over the trials; for the point problems through the generic
-:func:`endolab.solvers.bounds.crlb` or with the total residual covariance) and the ratio RMSE / bound.
+given the same covariances (RMS over the trials; for the point problems ``crlb_pivot`` and
+``crlb_invariant_point`` with ``tracker_noise=PoseNoise(covariance=...)``, the full per-pose
+covariance) and the ratio RMSE / bound. endolab's point solvers run twice: with the isotropic
+sigmas of the pose covariance (the shortcut) and with the full covariance (``tracker_noise``).
 The bound of an outlier trial is that of its poses without the glitches.
 """
 
@@ -43,14 +45,13 @@ import time
 
 import cv2
 import numpy as np
-from scipy.linalg import block_diag
 
 from endolab import se3
 from endolab.errors import EndolabError
 from endolab.sim.synthetic.points import invariant_point_scene, pivot_poses
 from endolab.sim.trackers import GENERIC_4_MARKER_TOOL, GENERIC_SCOPE_TOOL, POLARIS_SPECTRA, OpticalTracker
-from endolab.solvers.bounds import crlb, hand_eye_bound
-from endolab.solvers.bounds_points import crlb_invariant_point
+from endolab.solvers.bounds import hand_eye_bound
+from endolab.solvers.bounds_points import crlb_invariant_point, crlb_pivot
 from endolab.solvers.handeye import PoseNoise, solve_hand_eye
 from endolab.solvers.invariant_point import solve_invariant_point
 from endolab.solvers.pivot import solve_pivot
@@ -150,11 +151,9 @@ def _hand_eye_case(rng, n, n_out):
 def _pivot_case(rng, n, n_out):
     _, T = pivot_poses(rng, n, p_tool_tip=TIP, p_tracker_pivot=[10.0, 20.0, -rng.uniform(1000, 2000)])
     S = marker_fit_covariance(T, GENERIC_4_MARKER_TOOL.p_tool_markers)
-    G = np.concatenate([-T[:, :3, :3] @ se3.hat(TIP), np.broadcast_to(np.eye(3), (n, 3, 3))], 2)
-    J = np.concatenate([T[:, :3, :3], -np.broadcast_to(np.eye(3), (n, 3, 3))], 2).reshape(-1, 6)
-    cov = crlb(J, block_diag(*(G @ S @ np.swapaxes(G, 1, 2))))  # tip residual covariance per pose
+    b = crlb_pivot(T, TIP, tracker_noise=PoseNoise(covariance=S))
     Tm = _glitch(rng, _draw(rng, T, S), n_out)
-    return dict(T=Tm, S=S, bound=(np.nan, float(np.sqrt(np.trace(cov[:3, :3])))))
+    return dict(T=Tm, S=S, bound=(np.nan, b.rmse["p_tool_tip_mm"]))
 
 
 def _depth_covariances(p_cam: np.ndarray) -> np.ndarray:
@@ -172,10 +171,7 @@ def _invariant_case(rng, n, n_out):
         marker_fit_covariance(T, GENERIC_SCOPE_TOOL.p_tool_markers),
         _depth_covariances(s.p_cam_point_true),
     )
-    # the total camera-frame residual covariance C_i + R_X^T G_i S_i G_i^T R_X (benchmarks/anchors.py)
-    sc = np.einsum("nji,nj->ni", T[:, :3, :3], q - T[:, :3, 3])
-    G = X[:3, :3].T @ np.concatenate([se3.hat(sc), -np.swapaxes(T[:, :3, :3], 1, 2)], 2)
-    b = crlb_invariant_point(T, X, q, cov_cam_point=Cp + G @ SA @ np.swapaxes(G, 1, 2))
+    b = crlb_invariant_point(T, X, q, cov_cam_point=Cp, tracker_noise=PoseNoise(covariance=SA))
     p = s.p_cam_point_true + (np.linalg.cholesky(Cp) @ rng.standard_normal((n, 3, 1)))[..., 0]
     Tm = _glitch(rng, _draw(rng, T, SA), n_out)
     return dict(T=Tm, p=p, SA=SA, Cp=Cp, X=X, bound=(b.rmse["rot_deg"], b.rmse["t_scope_cam_mm"]))
@@ -248,6 +244,10 @@ def _pivot_methods() -> dict:
         for k in ("algebraic", "sphere")
     }
     m["endolab weighted (isotropic sigmas)"] = ("endolab", weighted)
+    m["endolab weighted (full covariance)"] = (
+        "endolab",
+        lambda c, r: solve_pivot(c["T"], tracker_noise=PoseNoise(covariance=c["S"])).p_tool_tip,
+    )
     m["endolab ransac"] = ("endolab", lambda c, r: solve_pivot(c["T"], "ransac", rng=r).p_tool_tip)
     m["scipy ML"] = ("anchor", lambda c, r: an.ml_pivot(c["T"], tracker_cov=c["S"]).p_tool_tip)
     return m
@@ -268,6 +268,14 @@ def _invariant_methods() -> dict:
         "endolab LS (paper 002)": ("endolab", lambda c, r: solve_invariant_point(c["T"], c["p"]).T_scope_cam),
         "endolab ML (cov_cam_point, iso tracker)": ("endolab", ml("linear")),
         "endolab ML cauchy": ("endolab", ml("cauchy")),
+        "endolab ML (full covariance)": (
+            "endolab",
+            lambda c, r: (
+                solve_invariant_point(
+                    c["T"], c["p"], cov_cam_point=c["Cp"], tracker_noise=PoseNoise(covariance=c["SA"])
+                ).T_scope_cam
+            ),
+        ),
         "scipy ML": (
             "anchor",
             lambda c, r: (

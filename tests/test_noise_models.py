@@ -117,8 +117,9 @@ def test_datasheet_presets_use_the_specs_figures():
     rms = datasheet_pose_noise(POLARIS_VEGA, TOOL).covariances(POSE[None])[0]
     ci = datasheet_pose_noise(POLARIS_VEGA, TOOL, statistic="ci95").covariances(POSE[None])[0]
     ref = PoseNoise.from_marker_noise(TOOL.p_tool_markers, 1.0).covariances(POSE[None])[0]
-    np.testing.assert_allclose(rms, ref * POLARIS_VEGA.accuracy_rms_mm**2 / 3, rtol=1e-12, atol=1e-18)
-    np.testing.assert_allclose(ci, ref * (POLARIS_VEGA.accuracy_ci95_mm / CHI3_95) ** 2, rtol=1e-12, atol=1e-18)
+    tight = dict(rtol=1e-12, atol=1e-18)
+    np.testing.assert_allclose(rms, ref * POLARIS_VEGA.accuracy_rms_mm**2 / 3, **tight)
+    np.testing.assert_allclose(ci, ref * (POLARIS_VEGA.accuracy_ci95_mm / CHI3_95) ** 2, **tight)
     em = datasheet_pose_noise(AURORA_PLANAR_CUBE)
     assert em.trans_sigma_mm == pytest.approx(AURORA_PLANAR_CUBE.accuracy_pos_rms_mm / np.sqrt(3))
     assert em.rot_sigma_rad == pytest.approx(np.radians(AURORA_PLANAR_CUBE.accuracy_rot_rms_deg) / np.sqrt(3))

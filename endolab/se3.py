@@ -57,6 +57,7 @@ __all__ = [
     "random_T",
 ]
 
+_EYE3 = np.eye(3)
 _RIGID_TOL = 1e-6  # max |R^T R - I| and |det R - 1| accepted as rigid (float32 tracker data passes)
 
 
@@ -80,20 +81,29 @@ def check_R(R: ArrayLike, name: str = "R", *, tol: float = _RIGID_TOL) -> np.nda
     numpy.ndarray, float64, same shape.
     """
     R = as_float_array(R, name, (3, 3), batch=True)
-    RtR = np.swapaxes(R, -1, -2) @ R
-    orth_err = np.abs(RtR - np.eye(3)).max(axis=(-2, -1))
-    det_err = np.abs(np.linalg.det(R) - 1.0)
-    bad = np.atleast_1d((orth_err > tol) | (det_err > tol))
+    _check_rotation_block(R, name, tol)
+    return R
+
+
+_LEVI_CIVITA = np.zeros((3, 3, 3))
+_LEVI_CIVITA[[0, 1, 2], [1, 2, 0], [2, 0, 1]] = 1.0
+_LEVI_CIVITA[[0, 2, 1], [2, 1, 0], [1, 0, 2]] = -1.0
+
+
+def _check_rotation_block(R: np.ndarray, name: str, tol: float) -> None:
+    """The rigidity test of :func:`check_R` on a checked float array (..., 3, 3); ``det`` as the triple
+    product ``r_0 . (r_1 x r_2)`` of the rows (one contraction, no LAPACK call per check)."""
+    orth_err = np.abs(np.swapaxes(R, -1, -2) @ R - _EYE3).max(axis=(-2, -1))
+    det = np.einsum("ijk,...i,...j,...k->...", _LEVI_CIVITA, R[..., 0, :], R[..., 1, :], R[..., 2, :])
+    bad = np.atleast_1d((orth_err > tol) | (np.abs(det - 1.0) > tol))
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
         where = f" (entry {i} of {bad.size})" if R.ndim == 3 else ""
-        worst = float(np.max(np.atleast_1d(orth_err)[i]))
-        det = float(np.atleast_1d(np.linalg.det(R))[i])
+        worst, det_i = float(np.atleast_1d(orth_err)[i]), float(np.atleast_1d(det)[i])
         raise InputError(
-            f"{name} is not a rotation{where}: |R^T R - I| = {worst:.2e}, det = {det:.6f}; "
+            f"{name} is not a rotation{where}: |R^T R - I| = {worst:.2e}, det = {det_i:.6f}; "
             "pass an orthonormal matrix with det +1 (re-orthonormalise with an SVD if it is a noisy estimate)"
         )
-    return R
 
 
 def check_T(T: ArrayLike, name: str = "T", *, tol: float = _RIGID_TOL) -> np.ndarray:
@@ -128,7 +138,7 @@ def check_T(T: ArrayLike, name: str = "T", *, tol: float = _RIGID_TOL) -> np.nda
         i = int(np.flatnonzero(bad_row)[0])
         where = f" (entry {i} of {bad_row.size})" if T.ndim == 3 else ""
         raise InputError(f"{name} must have bottom row [0, 0, 0, 1]{where}; got {np.atleast_2d(bottom)[i]}")
-    check_R(T[..., :3, :3], name=f"{name}[..., :3, :3]", tol=tol)
+    _check_rotation_block(T[..., :3, :3], f"{name}[..., :3, :3]", tol)  # T is finite float64 already
     return T
 
 
@@ -241,7 +251,8 @@ def from_R_t(R: ArrayLike, t_mm: ArrayLike, *, check: bool = True) -> np.ndarray
     if check:
         R = check_R(R, "R")
         t_mm = as_float_array(t_mm, "t_mm", (3,), batch=True)
-    shape = np.broadcast_shapes(np.shape(R)[:-2], np.shape(t_mm)[:-1])
+    sR, st = np.shape(R)[:-2], np.shape(t_mm)[:-1]
+    shape = sR if sR == st else np.broadcast_shapes(sR, st)
     T = np.zeros(shape + (4, 4))
     T[..., :3, :3] = R
     T[..., :3, 3] = t_mm
@@ -327,6 +338,25 @@ def rotation_angle_rad(R: ArrayLike) -> np.ndarray:
 # quaternions (scalar first, as NDI trackers send them)
 
 
+def _shepperd_table() -> np.ndarray:
+    """(9, 16): the entries of Shepperd's candidate matrix as linear combinations of ``R.flat``."""
+    t = np.zeros((3, 3, 4, 4))
+    for k in range(4):  # trace terms of the diagonal: 1 + tr, 1 + 2 m_kk - tr
+        for i in range(3):
+            t[i, i, k, k] = 1.0 if k == 0 or k - 1 == i else -1.0
+    for a, (i, j) in enumerate(((2, 1), (0, 2), (1, 0)), start=1):  # m_ij - m_ji: w with x, y, z
+        t[i, j, 0, a] = t[i, j, a, 0] = 1.0
+        t[j, i, 0, a] = t[j, i, a, 0] = -1.0
+    for a, b in ((1, 2), (1, 3), (2, 3)):  # m_ij + m_ji: the products of two vector components
+        i, j = a - 1, b - 1
+        t[i, j, a, b] = t[j, i, a, b] = t[i, j, b, a] = t[j, i, b, a] = 1.0
+    return t.reshape(9, 16)
+
+
+_SHEPPERD = _shepperd_table()
+_DIAG4 = np.arange(4)
+
+
 def quat_from_R(R: ArrayLike) -> np.ndarray:
     """Unit quaternions ``(w, x, y, z)``, scalar first, with ``w >= 0``, of rotation matrices (unchecked
     kernel; :func:`to_quat_wxyz` is the checked conversion of transforms).
@@ -343,53 +373,11 @@ def quat_from_R(R: ArrayLike) -> np.ndarray:
     numpy.ndarray, float64, shape (..., 4)
         Normalised ``(q0, qx, qy, qz)`` with ``q0 >= 0``.
     """
-    m = np.asarray(R)
-    tr = m[..., 0, 0] + m[..., 1, 1] + m[..., 2, 2]
-    cands = np.stack(
-        [
-            np.stack(
-                [
-                    1 + tr,
-                    m[..., 2, 1] - m[..., 1, 2],
-                    m[..., 0, 2] - m[..., 2, 0],
-                    m[..., 1, 0] - m[..., 0, 1],
-                ],
-                -1,
-            ),
-            np.stack(
-                [
-                    m[..., 2, 1] - m[..., 1, 2],
-                    1 + 2 * m[..., 0, 0] - tr,
-                    m[..., 0, 1] + m[..., 1, 0],
-                    m[..., 0, 2] + m[..., 2, 0],
-                ],
-                -1,
-            ),
-            np.stack(
-                [
-                    m[..., 0, 2] - m[..., 2, 0],
-                    m[..., 0, 1] + m[..., 1, 0],
-                    1 + 2 * m[..., 1, 1] - tr,
-                    m[..., 1, 2] + m[..., 2, 1],
-                ],
-                -1,
-            ),
-            np.stack(
-                [
-                    m[..., 1, 0] - m[..., 0, 1],
-                    m[..., 0, 2] + m[..., 2, 0],
-                    m[..., 1, 2] + m[..., 2, 1],
-                    1 + 2 * m[..., 2, 2] - tr,
-                ],
-                -1,
-            ),
-        ],
-        axis=-2,
-    )  # (..., 4 candidates, 4 components); candidate k has component k = 4 q_k^2
-    diag = np.stack(
-        [1 + tr, 1 + 2 * m[..., 0, 0] - tr, 1 + 2 * m[..., 1, 1] - tr, 1 + 2 * m[..., 2, 2] - tr], -1
-    )
-    k = np.argmax(diag, axis=-1)
+    m = np.asarray(R, float)
+    # (..., 4 candidates, 4 components) = m.flat @ _SHEPPERD + 1 on the diagonal; candidate k has
+    # component k = 4 q_k^2
+    cands = (m.reshape(m.shape[:-2] + (9,)) @ _SHEPPERD).reshape(m.shape[:-2] + (4, 4)) + np.eye(4)
+    k = np.argmax(cands[..., _DIAG4, _DIAG4], axis=-1)
     q = np.take_along_axis(cands, k[..., None, None], axis=-2)[..., 0, :]
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     return np.where(q[..., :1] < 0, -q, q)

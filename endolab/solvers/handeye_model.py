@@ -317,15 +317,18 @@ def polar(M: np.ndarray) -> np.ndarray:
     DegenerateInputError
         ``M`` is singular: the poses do not determine the rotation.
     """
-    d = np.linalg.det(M)
-    if not np.isfinite(d) or abs(d) < np.finfo(float).eps * max(np.abs(M).max() ** 3, 1e-300):
+    if not np.isfinite(M).all():
+        raise DegenerateInputError(
+            "the rotation estimate is not finite; the poses do not determine the rotation"
+        )
+    U, s, Vt = np.linalg.svd(M)
+    if s[0] * s[1] * s[2] < np.finfo(float).eps * max(s[0] ** 3, 1e-300):
         raise DegenerateInputError(
             "the rotation estimate is singular; the poses do not determine the rotation"
         )
-    U, _, Vt = np.linalg.svd(np.sign(d) * M)
-    if np.linalg.det(U @ Vt) < 0:
-        U[:, 2] *= -1
-    return U @ Vt
+    R = U @ Vt  # the orthogonal polar factor of M; of sign(det M) M it is sign(det M) R
+    (a, b, c), (d, e, f), (g, h, i) = R.tolist()
+    return R if a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) > 0 else -R
 
 
 def quat_multiply(s: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -413,21 +416,36 @@ def motion_diversity(T_tracker_scope: ArrayLike) -> tuple[float, float]:
     return _diversity(T[:, :3, :3])[:2]
 
 
+_DIAG3 = np.arange(3)
+
+
 @lru_cache(maxsize=16)
 def _pair_index(n: int) -> tuple[np.ndarray, np.ndarray]:
     return np.triu_indices(n, 1)
 
 
 def _diversity(R: np.ndarray) -> tuple[float, float, float]:
-    """(largest, median) relative rotation of all pairs, deg, and the axis spread, deg."""
-    i, j = _pair_index(len(R))
+    """(largest, median) relative rotation of all pairs, deg, and the axis spread, deg.
+
+    With unit quaternions ``q_i`` of ``R_i``, the pair ``R_j^T R_i`` has ``cos(theta/2) = |q_j . q_i|``
+    and the vector part ``v_ij = L_j q_i``, ``L_j = [-v_j, w_j I - [v_j]_x]``. ``v_ji = -v_ij`` and
+    ``v_ii = 0``, so ``sum_{i<j} p p^T`` (``p = 2 v``) is ``2 sum_j L_j Q L_j^T`` with ``Q = sum_i q_i
+    q_i^T``: O(N) instead of a product per pair.
+    """
+    n = len(R)
     q = se3.quat_from_R(R)
-    r = quat_multiply(q[j] * [1.0, -1.0, -1.0, -1.0], q[i])  # quaternion of R_j^T R_i
-    r *= np.where(r[:, :1] < 0, -1.0, 1.0)
-    p = 2.0 * r[:, 1:]  # 2 sin(theta/2) axis
-    th = 2.0 * np.arctan2(np.linalg.norm(r[:, 1:], axis=1), r[:, 0])
-    max_deg, med_deg = float(np.degrees(th.max())), float(np.degrees(np.median(th)))
-    lam = np.linalg.eigvalsh(p.T @ p)
+    i, j = _pair_index(n)
+    c = np.sort(np.minimum(np.abs(q @ q.T)[i, j], 1.0))  # cos(theta/2), largest rotation first
+    mid = c[[(len(c) - 1) // 2, len(c) // 2]]
+    max_deg = float(np.degrees(2.0 * np.arccos(c[0])))
+    med_deg = float(np.degrees(np.arccos(mid).sum()))  # the mean of the two middle angles
+    L = np.zeros((n, 3, 4))
+    L[:, :, 0] = -q[:, 1:]
+    L[:, _DIAG3, _DIAG3 + 1] = q[:, :1]
+    x, y, z = q[:, 1], q[:, 2], q[:, 3]
+    L[:, 0, 2], L[:, 0, 3], L[:, 1, 3] = z, -y, x  # w I - [v]_x off the diagonal
+    L[:, 1, 1], L[:, 2, 1], L[:, 2, 2] = -z, y, -x
+    lam = np.linalg.eigvalsh(2.0 * np.einsum("jak,jbk->ab", L @ (q.T @ q), L))
     if lam[2] <= 0:
         return max_deg, 0.0, med_deg
     return max_deg, float(np.degrees(2.0 * np.arctan(np.sqrt(max(lam[1], 0.0) / lam[2])))), med_deg

@@ -220,45 +220,91 @@ class AYCSolution:
     Y: np.ndarray
     rotation_gap: float  # (s1 - s2) / s1 of the 9 x 9 Kronecker sum: 0 = rotation undetermined
     translation_condition: float  # 2-norm condition number of the translation system
+    translation_point: float  # lambda of the reference point q_i = lambda t_Ci (1: the grid origin)
 
 
-def ayc_rotation_first(A: np.ndarray, C: np.ndarray) -> AYCSolution:
-    """Solve ``A_i X C_i = Y`` (all (N, 4, 4)): rotations from ``S = sum R_Ai (x) R_Ci^T`` (row-major
-    vec: ``vec(R_A R_X R_C) = (R_A (x) R_C^T) vec(R_X) = vec(R_Y)``), then translations by least squares."""
+def ayc_rotation_first(A: np.ndarray, C: np.ndarray, *, fit_point: bool = True) -> AYCSolution:
+    """Solve ``A_i X C_i = Y`` (all (N, 4, 4)) rotation first, then the translations.
+
+    The rotations: ``S = sum R_Ai (x) R_Ci^T`` (row-major vec: ``vec(R_A R_X R_C) = (R_A (x) R_C^T)
+    vec(R_X) = vec(R_Y)``), ``R_X`` from its top right singular vector, ``R_Y = polar(sum R_Ai R_X
+    R_Ci)``. The translations by least squares at the reference point :func:`_ayc_translation` fits
+    (``fit_point=False``: the grid origin, as the minimal sets of the robust option use).
+    """
     RA, RC = A[:, :3, :3], C[:, :3, :3]
-    S = np.einsum("nij,nlk->ikjl", RA, RC).reshape(9, 9)  # kron(RA, RC^T) summed
+    n = len(A)
+    # kron(RA, RC^T) summed: S[3i+k, 3j+l] = sum_n RA[n,i,j] RC[n,l,k], one (9 x N) (N x 9) product
+    S = (RA.reshape(n, 9).T @ RC.reshape(n, 9)).reshape(3, 3, 3, 3).transpose(0, 3, 1, 2).reshape(9, 9)
     _, s, Vt = np.linalg.svd(S)
     RX = polar(Vt[0].reshape(3, 3))
-    RY = polar(np.einsum("nij,jk,nkl->il", RA, RX, RC))
-    t, cond = _ayc_translation(A, C, RX, RY)
+    RY = polar((RA @ RX @ RC).sum(0))
+    tX, tY, lam, cond = _ayc_translation(A, C, RX, RY, fit_point)
     return AYCSolution(
-        se3.from_R_t(RX, t[:3], check=False),
-        se3.from_R_t(RY, t[3:], check=False),
+        se3.from_R_t(RX, tX, check=False),
+        se3.from_R_t(RY, tY, check=False),
         float((s[0] - s[1]) / s[0]),
         cond,
+        lam,
     )
 
 
 def kronecker_closed_form(inp: HandEyeInputs, idx: np.ndarray, info: dict) -> tuple[np.ndarray, np.ndarray]:
     """``(X, Y)`` of the poses ``idx`` by :func:`ayc_rotation_first` (the ``"kronecker"`` method of
     AX = XB and AX = YB); a solve on all poses is kept in ``info["ayc_all"]`` for the diagnostics."""
-    sol = ayc_rotation_first(inp.A[idx], inp.C[idx])
-    if len(idx) == len(inp.A):
+    every = len(idx) == len(inp.A)  # the active poses are all poses, in order (run_pipeline)
+    sol = ayc_rotation_first(inp.A, inp.C) if every else ayc_rotation_first(inp.A[idx], inp.C[idx])
+    if every:
         info["ayc_all"] = sol
     return sol.X, sol.Y
 
 
+_MAX_POINT = 10.0  # |lambda| bound: the reference point stays within ten grid distances of the camera
+
+
 def _ayc_translation(
-    A: np.ndarray, C: np.ndarray, RX: np.ndarray, RY: np.ndarray
-) -> tuple[np.ndarray, float]:
-    """Translation of ``A_i X C_i = Y``: ``R_Ai t_X - t_Y = -t_Ai - R_Ai R_X t_Ci`` for ``(t_X, t_Y)``, mm."""
-    n = len(A)
-    M: np.ndarray = np.zeros((n, 3, 6))
-    M[:, :, :3], M[:, :, 3:] = A[:, :3, :3], -np.eye(3)
-    b = -A[:, :3, 3] - np.einsum("nij,jk,nk->ni", A[:, :3, :3], RX, C[:, :3, 3])
-    M = M.reshape(-1, 6)
-    sol, _, _, sv = np.linalg.lstsq(M, b.reshape(-1), rcond=None)
-    return sol, float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
+    A: np.ndarray, C: np.ndarray, RX: np.ndarray, RY: np.ndarray, fit_point: bool
+) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """``(t_X, t_Y)`` of ``A_i X C_i = Y`` with the rotations fixed, mm; the point's lambda; the condition.
+
+    Any point ``q`` fixed in camera ``i`` satisfies ``A_i X q = Y inv(C_i) q``, i.e.
+    ``R_Ai t_X - t_Y = R_Y R_Ci^T (q - t_Ci) - t_Ai - R_Ai R_X q``. At the grid origin (``q = t_Ci``,
+    ``lambda = 1``) the tracker's rotation error acts on the marker-to-pattern lever and the camera's
+    rotation error not at all; at the camera centre (``q = 0``, ``lambda = 0``; the point of Tsai &
+    Lenz's Eq. 15) the camera's acts on the camera-to-pattern lever and the tracker's on the shorter
+    marker-to-camera one. The right-hand side is linear in ``lambda`` for ``q_i = lambda t_Ci`` and the
+    design matrix ``[R_Ai, -I]`` does not depend on it, so the residual is ``(1 - lambda) r_0 + lambda
+    r_1`` and the ``lambda`` that minimises it (the point whose equations the data fit best, bounded by
+    ``_MAX_POINT``) costs one more right-hand side. ``t_Y`` is eliminated (``t_Y = mean(R_Ai t_X -
+    b_i)``), so the 3 x 3 system ``(I - Rbar^T Rbar) t_X = mean R_Ai^T (b_i - bbar)`` (``Rbar = mean
+    R_Ai``) is solved; ``[R_Ai, -I]``'s normal matrix has the eigenvalues ``N (1 +- s_k(Rbar))``, hence
+    the condition ``sqrt((1 + s_1) / (1 - s_1))``.
+    """
+    n, RA, tA, tC = len(A), A[:, :3, :3], A[:, :3, 3], C[:, :3, 3]
+    b = np.empty((2, n, 3))  # the camera centre (lambda = 0) and the grid origin (lambda = 1)
+    b[0] = -tA - (tC[:, None, :] @ C[:, :3, :3])[:, 0] @ RY.T
+    b[1] = -tA - (RA @ (RX @ tC.T).T[..., None])[..., 0]
+    Rbar = RA.sum(0) / n
+    h, V = np.linalg.eigh(np.eye(3) - Rbar.T @ Rbar)  # eigenvalues 1 - s_k(Rbar)^2
+    h_min = float(h[0])
+    if h_min <= 1e-15:
+        raise DegenerateInputError(
+            "the translation system is singular: all relative rotations share one axis; "
+            "rotate about a second axis"
+        )
+    db = (b - b.sum(1, keepdims=True) / n).reshape(2, -1)  # (2, 3N)
+    g = db @ RA.reshape(-1, 3) / n  # (2, 3): mean R_Ai^T (b_i - bbar)
+    gV = g @ V
+    tX = (gV / h) @ V.T  # (I - Rbar^T Rbar) t_X = g
+    # residual Gram matrix of the two right-hand sides: |db|^2 - N t^T H t = |db|^2 - N g H^-1 g^T
+    rr = db @ db.T - n * (gV / h) @ gV.T
+    dd = rr[0, 0] - 2.0 * rr[0, 1] + rr[1, 1]  # |r_0 - r_1|^2
+    lam = 1.0
+    if fit_point and dd > (1e-12 * float(np.abs(b).max())) ** 2 * db.shape[1]:
+        lam = min(max(float((rr[0, 0] - rr[0, 1]) / dd), -_MAX_POINT), _MAX_POINT)
+    t = (1.0 - lam) * tX[0] + lam * tX[1]
+    tY = Rbar @ t - ((1.0 - lam) * b[0] + lam * b[1]).sum(0) / n
+    s1 = np.sqrt(1.0 - h_min)
+    return t, tY, lam, float(np.sqrt((1.0 + s1) / (1.0 - s1)))
 
 
 # ==================================================================================================
@@ -552,7 +598,7 @@ def _ransac(inp: HandEyeInputs, prob: HandEyeProblem, opt: SolveOptions) -> tupl
         k += 1
         s = cast(np.random.Generator, opt.rng).choice(n, 3, replace=False)  # robust: checked in check_options
         try:
-            sol = ayc_rotation_first(inp.D[s], inp.C[s])
+            sol = ayc_rotation_first(inp.D[s], inp.C[s], fit_point=False)
         except DegenerateInputError:
             continue
         c2 = _pose_chi2(prob, sol.X, sol.Y)
@@ -567,7 +613,7 @@ def _ransac(inp: HandEyeInputs, prob: HandEyeProblem, opt: SolveOptions) -> tupl
         )
     inl = best
     for _ in range(3):  # local optimisation: refit on all inliers, re-classify
-        sol = ayc_rotation_first(inp.D[inl], inp.C[inl])
+        sol = ayc_rotation_first(inp.D[inl], inp.C[inl], fit_point=False)
         new = _pose_chi2(prob, sol.X, sol.Y) <= thr
         if new.sum() < 3 or np.array_equal(new, inl):
             break

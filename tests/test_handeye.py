@@ -20,6 +20,7 @@ from endolab import se3
 from endolab.camera import project_points
 from endolab.errors import DegenerateInputError, InputError
 from endolab.solvers import handeye_model as hm
+from endolab.solvers import handeye_pipeline as hp
 from endolab.solvers.bounds import hand_eye_bound
 from endolab.solvers.handeye import (
     HAND_EYE_METHODS,
@@ -106,25 +107,124 @@ def test_agrees_with_opencv_on_noisy_data(method):
     assert rot < 1e-8 and trans < 1e-7  # ... and the two implementations agree far below the noise
 
 
+def _opencv_tsai(A, C):
+    R, t = cv2.calibrateHandEye(
+        [a[:3, :3] for a in A],
+        [a[:3, 3:4] for a in A],
+        [c[:3, :3] for c in C],
+        [c[:3, 3:4] for c in C],
+        method=cv2.CALIB_HAND_EYE_TSAI,
+    )
+    return se3.from_R_t(R, t.ravel())
+
+
+_OPENCV_SKIPS_PAIRS = tuple(int(v) for v in cv2.__version__.split(".")[:2]) >= (4, 10)
+
+
 def test_tsai_agrees_with_opencv():
-    # exactly on consistent data; on noisy data OpenCV >= 4.10 (PR opencv/opencv#24897) drops some
-    # motion pairs before Tsai's Eq. 12, which the published method does not, so only closely
+    # exactly on consistent data; on noisy data OpenCV >= 4.10 (PR opencv/opencv#24897) drops the
+    # pairs outside 17-116 deg before Tsai's Eq. 12, endolab those beyond 175 deg, so only closely
     s = static_scene(np.random.default_rng(13), 15, max_roll_deg=30.0)
     for A, C, tol in ((s.A, s.C, 1e-9), (s.A_meas, s.C_meas, None)):
         ours = solve_hand_eye(A, C, method="tsai").T_scope_cam
-        R, t = cv2.calibrateHandEye(
-            [a[:3, :3] for a in A],
-            [a[:3, 3:4] for a in A],
-            [c[:3, :3] for c in C],
-            [c[:3, 3:4] for c in C],
-            method=cv2.CALIB_HAND_EYE_TSAI,
-        )
-        diff = _err(ours, se3.from_R_t(R, t.ravel()))
+        diff = _err(ours, _opencv_tsai(A, C))
         if tol is not None:
             assert max(diff) < tol
         else:
             noise = _err(ours, s.X)
             assert diff[0] < 0.1 * noise[0] and diff[1] < 0.2 * noise[1]
+
+
+@pytest.mark.skipif(not _OPENCV_SKIPS_PAIRS, reason="OpenCV < 4.10 uses every pair in its Tsai")
+def test_tsai_with_opencvs_pair_window_is_opencvs_tsai():
+    # OpenCV skips pairs whose |2 sin(theta/2)| of either motion is outside [0.3, 1.7]
+    s = static_scene(np.random.default_rng(15), 25)  # free roll: many pairs beyond 116 deg
+    lo, hi = np.degrees(2 * np.arcsin(0.15)), np.degrees(2 * np.arcsin(0.85))
+    res = solve_hand_eye(
+        s.A_meas, s.C_meas, method="tsai", min_pair_rotation_deg=lo, max_pair_rotation_deg=hi
+    )
+    d = res.diagnostics
+    assert d.n_pairs_dropped > 0.2 * (d.n_pairs + d.n_pairs_dropped)
+    noise = _err(res.T_scope_cam, s.X)
+    diff = _err(res.T_scope_cam, _opencv_tsai(s.A_meas, s.C_meas))
+    assert noise[0] > 1e-3 and diff[0] < 1e-8 and diff[1] < 1e-7
+
+
+def _pair_angles_deg(T, i, j, left):
+    P = se3.inv(T[j]) @ T[i] if left else T[j] @ se3.inv(T[i])
+    return np.degrees(se3.rotation_angle_rad(P[:, :3, :3]))
+
+
+def test_tsai_skips_half_turn_pairs():
+    # free roll at N = 100: over a hundred pairs rotate by more than 175 deg, where the signs of the
+    # tracker's and the camera's quaternions are decided by the noise (Tsai's singular point)
+    rng = np.random.default_rng(41)
+    err = {"kronecker": [], "tsai": [], "tsai, every pair": []}
+    for _ in range(6):
+        s = static_scene(rng, 100)
+        d = solve_hand_eye(s.A_meas, s.C_meas, method="tsai").diagnostics
+        i, j = np.triu_indices(100, 1)
+        big = (_pair_angles_deg(s.A_meas, i, j, True) > 175) | (_pair_angles_deg(s.C_meas, i, j, False) > 175)
+        assert d.n_pairs_above_max == d.n_pairs_dropped == big.sum() > 50
+        assert d.n_pairs + d.n_pairs_dropped == len(i)
+        for name, kw in (
+            ("kronecker", {}),
+            ("tsai", {"method": "tsai"}),
+            ("tsai, every pair", {"method": "tsai", "max_pair_rotation_deg": 180.0}),
+        ):
+            err[name].append(_err(solve_hand_eye(s.A_meas, s.C_meas, **kw).T_scope_cam, s.X)[0])
+    rms = {k: _rmse(v) for k, v in err.items()}
+    assert rms["tsai"] < 1.2 * rms["kronecker"] and rms["tsai, every pair"] > 1.3 * rms["tsai"]
+
+
+@pytest.mark.parametrize("dominant", ["tracker", "camera"])
+def test_kronecker_translation_point_follows_the_rotation_error(dominant):
+    # one sensor's rotation error only: the fitted point moves towards the marker (no lever for the
+    # tracker's error) or onto the grid origin (none for the camera's), beating both fixed points
+    loud, quiet = PoseNoise(np.radians(0.2), 1e-4), PoseNoise(1e-7, 1e-4)
+    kw = {"tracker_noise": loud, "camera_noise": quiet}
+    if dominant == "camera":
+        kw = {"tracker_noise": quiet, "camera_noise": loud}
+    rng = np.random.default_rng(40)
+    err, lam = {"fitted": [], "camera centre": [], "grid origin": []}, []
+    for _ in range(8):
+        s = static_scene(rng, 20, **kw)
+        sol = hp.ayc_rotation_first(s.A_meas, s.C_meas)
+        lam.append(sol.translation_point)
+        origin = hp.ayc_rotation_first(s.A_meas, s.C_meas, fit_point=False)
+        assert origin.translation_point == 1.0 and np.allclose(origin.X[:3, :3], sol.X[:3, :3], atol=0)
+        centre = _camera_centre_translation(s.A_meas, s.C_meas, sol.X[:3, :3], sol.Y[:3, :3])
+        for name, t in (
+            ("fitted", sol.X[:3, 3]),
+            ("grid origin", origin.X[:3, 3]),
+            ("camera centre", centre),
+        ):
+            err[name].append(np.linalg.norm(t - s.X[:3, 3]))
+    rms = {k: _rmse(v) for k, v in err.items()}
+    if dominant == "tracker":
+        assert max(lam) < 0 and rms["fitted"] < 0.8 * min(rms["camera centre"], rms["grid origin"])
+    else:
+        assert np.allclose(lam, 1.0, atol=0.05) and rms["fitted"] < 1.02 * rms["grid origin"]
+        assert rms["fitted"] < 0.8 * rms["camera centre"]
+
+
+def _camera_centre_translation(A, C, RX, RY):
+    """Least squares ``R_Ai t_X - t_Y = -t_Ai + R_Y p_i`` at the camera centres ``p_i = -R_Ci^T t_Ci``."""
+    n = len(A)
+    M = np.zeros((n, 3, 6))
+    M[:, :, :3], M[:, :, 3:] = A[:, :3, :3], -np.eye(3)
+    p = -np.einsum("nji,nj->ni", C[:, :3, :3], C[:, :3, 3])
+    return np.linalg.lstsq(M.reshape(-1, 6), (-A[:, :3, 3] + p @ RY.T).ravel(), rcond=None)[0][:3]
+
+
+def test_kronecker_translation_does_not_depend_on_the_unit():
+    s = static_scene(np.random.default_rng(42), 15)
+    A_m, C_m = s.A_meas.copy(), s.C_meas.copy()  # the same poses in metres
+    A_m[:, :3, 3] *= 1e-3
+    C_m[:, :3, 3] *= 1e-3
+    mm, m = hp.ayc_rotation_first(s.A_meas, s.C_meas), hp.ayc_rotation_first(A_m, C_m)
+    assert abs(mm.translation_point - m.translation_point) < 1e-9
+    assert np.allclose(m.X[:3, 3] * 1e3, mm.X[:3, 3], atol=1e-9) and np.allclose(m.X[:3, :3], mm.X[:3, :3])
 
 
 def test_opencv_wrappers_translate_frames_once():
@@ -414,7 +514,13 @@ def test_bad_options_are_rejected(clean):
     with pytest.raises(InputError, match="tracker_noise must be a PoseNoise"):
         solve_hand_eye(clean.A, clean.C, tracker_noise=0.1)
     with pytest.raises(InputError, match=r"only \d motion pair"):
-        solve_hand_eye(clean.A[:3], clean.C[:3], method="park", min_pair_rotation_deg=179.0)
+        solve_hand_eye(
+            clean.A[:3], clean.C[:3], method="park", min_pair_rotation_deg=179.0, max_pair_rotation_deg=180.0
+        )
+    with pytest.raises(InputError, match="must be below max_pair_rotation_deg"):
+        solve_hand_eye(clean.A, clean.C, method="tsai", min_pair_rotation_deg=179.0)
+    with pytest.raises(InputError, match="max_pair_rotation_deg must be a finite number"):
+        solve_hand_eye(clean.A, clean.C, method="tsai", max_pair_rotation_deg=float("nan"))
 
 
 def test_unconverged_refinement_raises():

@@ -19,19 +19,20 @@ and, because the pattern is static in the tracker, every pose also satisfies the
 Closed forms (``method=``)
 --------------------------
 ``"tsai"``
-    Tsai & Lenz 1989, Eq. 12-15: modified Rodrigues vectors ``2 sin(theta/2) axis`` of all pairs,
+    Tsai & Lenz 1989, Eq. 12-15: modified Rodrigues vectors ``2 sin(theta/2) axis`` of the pairs,
     ``skew(Pg + Pc) Pcg' = Pc - Pg``, then ``(R_A - I) t_X = R_X t_B - t_A``, over the pairs of
-    ``pairs=`` (all pairs, as OpenCV up to 4.9). Quaternions here always have ``w >= 0`` (the
-    branch-dependent signs of OpenCV's ``rot2quatMinimal`` break pairs rotated by more than
-    120 deg). OpenCV >= 4.10 discards some pairs before Eq. 12 (opencv/opencv#24897), so on noisy
-    data its ``CALIB_HAND_EYE_TSAI`` differs slightly from the published method implemented here.
+    ``pairs=`` that rotate by at most ``max_pair_rotation_deg`` (175 deg by default, see "Motion
+    pairs" below). Quaternions here always have ``w >= 0`` (the branch-dependent signs of OpenCV's
+    ``rot2quatMinimal`` break pairs rotated by more than 120 deg).
 ``"park"``
     Park & Martin 1994: ``M = sum b a^T`` of the log rotations, ``R_X = (M^T M)^(-1/2) M^T``; the
-    translation as for Tsai. As OpenCV's ``CALIB_HAND_EYE_PARK``.
+    translation as for Tsai. As OpenCV's ``CALIB_HAND_EYE_PARK`` where no pair rotates by more than
+    ``max_pair_rotation_deg`` (OpenCV's Park uses every pair).
 ``"daniilidis"``
     Daniilidis 1999, Eq. 31-35: dual quaternions, SVD of the stacked ``6 x 8`` blocks and the
-    quadratic in the two null-space coefficients. As OpenCV's ``CALIB_HAND_EYE_DANIILIDIS``.
-``"kronecker"`` (endolab's, the default)
+    quadratic in the two null-space coefficients. As OpenCV's ``CALIB_HAND_EYE_DANIILIDIS`` where no
+    pair rotates by more than ``max_pair_rotation_deg`` (OpenCV's uses every pair).
+``"kronecker"`` (endolab's, the default; all pairs, no selection)
     All ``N(N-1)/2`` pairs at O(N) cost. With row-major ``vec`` and ``G_i = R_Ai (x) R_Ci^T`` the pair
     equation ``R_Aij R_X R_Bij^T = R_X`` reads ``(I - G_j^T G_i) vec(R_X) = 0`` with
     ``R_Aij = R_Aj^T R_Ai``, ``R_Bij = R_Cj R_Ci^T``. Summing ``(I - K)^T (I - K) = 2 I - K - K^T`` over
@@ -39,12 +40,40 @@ Closed forms (``method=``)
     rotation is the top right singular vector of the 9 x 9 matrix ``S`` (the absolute form's
     Kronecker system, as in Shah 2013). It is projected on SO(3) (SVD, ``det = +1``),
     ``R_Y = polar(sum R_Ai R_X R_Ci)``, and the translations are solved jointly by linear least
-    squares, ``R_Ai t_X - t_Y = -t_Ai - R_Ai R_X t_Ci`` (the all-pairs translation equations up to
-    the rotation noise). Dimensionless rotation rows are never mixed with millimetre rows, so the
-    result does not depend on the unit of length.
+    squares at a reference point fitted to the data: every point ``q`` fixed in the camera gives
+    ``R_Ai t_X - t_Y = R_Y R_Ci^T (q - t_Ci) - t_Ai - R_Ai R_X q``; on the line ``q = lambda t_Ci``
+    from the camera centre (``lambda = 0``, Tsai's Eq. 15, where the camera's rotation error acts on
+    the camera-to-pattern lever) to the grid origin (``lambda = 1``, where the tracker's acts on the
+    longer marker-to-pattern one) the residual is linear in ``lambda``, and the ``lambda`` with the
+    smallest residual is taken (:func:`~endolab.solvers.handeye_pipeline.ayc_rotation_first`). So the
+    translation adapts to whichever sensor's rotation error dominates; with the rotation fixed the
+    all-pairs translation equations of Tsai's form are the ``lambda = 0`` case and the absolute form's
+    at the grid origin the ``lambda = 1`` case. Dimensionless rotation rows are never mixed with
+    millimetre rows, so the result does not depend on the unit of length. O(N) in time and memory.
 ``"opencv-tsai"``, ``"opencv-park"``, ``"opencv-horaud"``, ``"opencv-andreff"``, ``"opencv-daniilidis"``
     ``cv2.calibrateHandEye`` with ``R/t_gripper2base = T_tracker_scope`` and
     ``R/t_target2cam = T_cam_grid``; its ``cam2gripper`` is ``T_scope_cam`` (translated here, once).
+
+Motion pairs
+------------
+The pair-based methods (``tsai``, ``park``, ``daniilidis``) use the pairs ``i < j`` of ``pairs=``
+(``"all"``, OpenCV's choice, or ``"consecutive"``) that rotate by at least ``min_pair_rotation_deg``
+(0 by default) and at most ``max_pair_rotation_deg`` (175 deg by default), the tracker's motion
+``A_ij`` and the camera's ``B_ij`` alike. Near a half turn the sign of a pair's quaternion (Tsai's
+``2 sin(theta/2) axis``, Daniilidis' dual quaternion) and the direction of its rotation vector (Park)
+are decided by the noise, separately for the tracker and the camera, so such a pair enters Tsai's
+Eq. 12 with the wrong sign: 180 deg is Tsai's singular point for motions. With a wide rotation range
+(N = 100 poses, up to ~175 pairs beyond 175 deg) the published all-pairs Tsai then fails where the
+selection does not; ``max_pair_rotation_deg=180`` restores it. The diagnostics report the pairs used
+(``n_pairs``), dropped by either bound (``n_pairs_dropped``) and beyond the upper one
+(``n_pairs_above_max``). This is about the motions between poses, not about the scope-to-camera
+mounting ``T_scope_cam`` itself. OpenCV >= 4.10's ``CALIB_HAND_EYE_TSAI`` (opencv/opencv#24897;
+``calibrateHandEyeTsai`` in calib3d's ``calibration_handeye.cpp``) forms all pairs ``i < j`` with
+``Hg_ij = inv(Hg_j) Hg_i`` and ``Hc_ij = Hc_j inv(Hc_i)`` and skips every pair whose
+``|2 rot2quatMinimal|`` of either motion is below 0.3 or above 1.7 (a rotation outside about
+17.2-116.4 deg) before Eq. 12 and, with the same pairs, Eq. 15; its Park and Daniilidis use every
+pair. ``min_pair_rotation_deg=17.2531, max_pair_rotation_deg=116.4218`` (``2 asin(0.15)``, ``2 asin(0.85)``)
+gives OpenCV's Tsai.
 
 Maximum likelihood on the raw measurements
 ------------------------------------------
@@ -86,8 +115,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .. import se3
-from ..errors import DegenerateInputError
-from ._common import check_choice
+from ..errors import DegenerateInputError, InputError
+from ._common import check_choice, check_threshold
 from .handeye_model import (
     MIN_AXIS_SPREAD_DEG,
     MIN_ROTATION_DEG,
@@ -117,6 +146,7 @@ __all__ = [
     "HandEyeDiagnostics",
     "HandEyeResult",
     "HAND_EYE_METHODS",
+    "MAX_PAIR_ROTATION_DEG",
     "solve_hand_eye",
     "motion_diversity",
 ]
@@ -134,6 +164,7 @@ HAND_EYE_METHODS = (
     "opencv-daniilidis",
 )
 _PAIR_SELECTIONS = ("all", "consecutive")
+MAX_PAIR_ROTATION_DEG = 175.0  # pair methods skip motions near a half turn (module docstring, "Motion pairs")
 
 
 # ==================================================================================================
@@ -181,6 +212,7 @@ def solve_hand_eye(
     rng: np.random.Generator | None = None,
     pairs: str = "all",
     min_pair_rotation_deg: float = 0.0,
+    max_pair_rotation_deg: float = MAX_PAIR_ROTATION_DEG,
     min_rotation_deg: float = MIN_ROTATION_DEG,
     min_axis_spread_deg: float = MIN_AXIS_SPREAD_DEG,
     outlier_alpha: float = 1e-3,
@@ -219,8 +251,10 @@ def solve_hand_eye(
     pairs : {"all", "consecutive"}
         Motion pairs of the pair-based methods (``tsai``, ``park``, ``daniilidis``); ``all`` is
         OpenCV's choice. ``kronecker`` always uses all pairs (through the absolute form).
-    min_pair_rotation_deg : float
-        Pair-based methods drop pairs rotating less than this, deg.
+    min_pair_rotation_deg, max_pair_rotation_deg : float
+        Pair-based methods drop pairs whose tracker or camera motion rotates less than the first or
+        more than the second, deg (module docstring, "Motion pairs"); ``kronecker`` and OpenCV's
+        methods ignore them.
     min_rotation_deg, min_axis_spread_deg : float
         Degeneracy thresholds (see :func:`motion_diversity`), deg.
     outlier_alpha : float
@@ -250,12 +284,24 @@ def solve_hand_eye(
     )
     opt = check_options(inp, refine, robust, rng, outlier_alpha, max_iterations)
     info = check_diversity(inp.A[:, :3, :3], "T_tracker_scope", min_rotation_deg, min_axis_spread_deg)
-    closed = _hand_eye_closed_form(method, pairs, float(min_pair_rotation_deg), info)
+    bounds = _pair_bounds(min_pair_rotation_deg, max_pair_rotation_deg)
+    closed = _hand_eye_closed_form(method, pairs, bounds, info)
     X, Y, refined, diag = run_pipeline(inp, closed, opt, info)
     return HandEyeResult(X, Y, method, refined, diag)
 
 
-def _hand_eye_closed_form(method: str, pairs: str, min_pair_deg: float, info: dict) -> ClosedForm:
+def _pair_bounds(min_deg: float, max_deg: float) -> tuple[float, float]:
+    lo = check_threshold(min_deg, "min_pair_rotation_deg")
+    hi = check_threshold(max_deg, "max_pair_rotation_deg")
+    if not lo < hi:
+        raise InputError(
+            f"min_pair_rotation_deg ({lo:g}) must be below max_pair_rotation_deg ({hi:g}); "
+            "widen the range of pair rotations"
+        )
+    return lo, hi
+
+
+def _hand_eye_closed_form(method: str, pairs: str, bounds: tuple[float, float], info: dict) -> ClosedForm:
     def closed(inp: HandEyeInputs, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if method == "kronecker":
             return kronecker_closed_form(inp, idx, info)
@@ -264,12 +310,13 @@ def _hand_eye_closed_form(method: str, pairs: str, min_pair_deg: float, info: di
             X = _opencv_hand_eye(A, C, method)
             info.update(pair_selection="all")
         else:
-            pr = _motion_pairs(A, C, pairs, min_pair_deg)
+            pr = _motion_pairs(A, C, pairs, *bounds)
             X = {"tsai": _tsai, "park": _park, "daniilidis": _daniilidis}[method](pr)
             info.update(
                 pair_selection=pairs,
                 n_pairs=len(pr.i),
                 n_pairs_dropped=pr.n_dropped,
+                n_pairs_above_max=pr.n_above_max,
                 pair_rotation_deg_median=float(np.median(pr.angle_deg)),
             )
         return X, _mean_T(A @ X @ C)
@@ -296,10 +343,12 @@ class _Pairs:
     tB: np.ndarray
     angle_deg: np.ndarray
     n_dropped: int
+    n_above_max: int
 
 
-def _motion_pairs(A: np.ndarray, C: np.ndarray, selection: str, min_angle_deg: float) -> _Pairs:
-    """OpenCV's pairs: ``A_ij = inv(A_j) A_i`` (T_scopej_scopei), ``B_ij = C_j inv(C_i)`` (T_camj_cami)."""
+def _motion_pairs(A: np.ndarray, C: np.ndarray, selection: str, min_deg: float, max_deg: float) -> _Pairs:
+    """OpenCV's pairs: ``A_ij = inv(A_j) A_i`` (T_scopej_scopei), ``B_ij = C_j inv(C_i)`` (T_camj_cami),
+    kept where both motions rotate by ``min_deg`` to ``max_deg``."""
     n = len(A)
     if selection == "all":
         i, j = np.triu_indices(n, 1)
@@ -308,11 +357,14 @@ def _motion_pairs(A: np.ndarray, C: np.ndarray, selection: str, min_angle_deg: f
     Aij = se3.inv(A[j], check=False) @ A[i]
     Bij = C[j] @ se3.inv(C[i], check=False)
     ang = np.degrees(np.linalg.norm(log_rotation(Aij[:, :3, :3]), axis=1))
-    keep = ang >= min_angle_deg
+    ang_B = np.degrees(np.linalg.norm(log_rotation(Bij[:, :3, :3]), axis=1))
+    above = (ang > max_deg) | (ang_B > max_deg)
+    keep = (ang >= min_deg) & (ang_B >= min_deg) & ~above
     if keep.sum() < 2:
         raise DegenerateInputError(
-            f"only {int(keep.sum())} motion pair(s) rotate by >= "
-            f"min_pair_rotation_deg={min_angle_deg:g} deg; lower it or add poses with larger rotations"
+            f"only {int(keep.sum())} motion pair(s) rotate by {min_deg:g}-{max_deg:g} deg "
+            "(min_pair_rotation_deg, max_pair_rotation_deg); widen the range or add poses with other "
+            "rotations"
         )
     Aij, Bij = Aij[keep], Bij[keep]
     return _Pairs(
@@ -324,6 +376,7 @@ def _motion_pairs(A: np.ndarray, C: np.ndarray, selection: str, min_angle_deg: f
         Bij[:, :3, 3],
         ang[keep],
         int((~keep).sum()),
+        int(above.sum()),
     )
 
 

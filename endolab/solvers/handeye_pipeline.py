@@ -411,7 +411,10 @@ class HandEyeDiagnostics:
     n_pairs : int
         Motion pairs used (``N (N - 1) / 2`` for ``"absolute"``).
     n_pairs_dropped : int
-        Pairs dropped by ``min_pair_rotation_deg``.
+        Pairs dropped by ``min_pair_rotation_deg`` or ``max_pair_rotation_deg``.
+    n_pairs_above_max : int
+        Of those, the pairs whose tracker or camera motion rotates by more than
+        ``max_pair_rotation_deg`` (near a half turn, see :mod:`endolab.solvers.handeye`).
     pair_rotation_deg_median : float
         Median relative rotation of the pairs used, deg.
     max_rotation_deg : float
@@ -448,6 +451,7 @@ class HandEyeDiagnostics:
     pair_selection: str
     n_pairs: int
     n_pairs_dropped: int
+    n_pairs_above_max: int
     pair_rotation_deg_median: float
     max_rotation_deg: float
     axis_spread_deg: float
@@ -656,6 +660,7 @@ def _diagnostics(
         pair_selection=info["pair_selection"],
         n_pairs=info["n_pairs"],
         n_pairs_dropped=info.get("n_pairs_dropped", 0),
+        n_pairs_above_max=info.get("n_pairs_above_max", 0),
         pair_rotation_deg_median=info["pair_rotation_deg_median"],
         max_rotation_deg=info["max_rotation_deg"],
         axis_spread_deg=info["axis_spread_deg"],

@@ -92,7 +92,11 @@ What this module simulates and computes (every choice the paper leaves open is s
   0-180 deg.
 * **Solvers** (``Params.solvers``, :data:`SOLVER_SETS`): ``"paper"``, the paper's solvers as it writes
   them: AX = XB by Tsai & Lenz 1989 (``solve_hand_eye(method="tsai")``; the paper cites Tsai and does
-  not name its AX = XB solver) at the run's mounting; AX = YB by the paper's Eq. 2-7 (``axyb_method
+  not name its AX = XB solver) at the run's mounting, with the solver's default pair selection (all
+  pairs ``i < j``, those whose motion rotates by more than ``max_pair_rotation_deg`` = 175 deg
+  skipped): the protocol's endoscope motions rotate by at most about 70 deg between two poses (52-68
+  deg in three simulated trials of each layout), so no pair is skipped and this is the published
+  all-pairs method; AX = YB by the paper's Eq. 2-7 (``axyb_method
   "paper001"``, :func:`paper_axyb`): Sect. 2.1 defines A by the tracker and B by the camera calibration,
   Sect. 2.3 solves D X = Y C (D from the tracker) by Eq. 2-7 as "the previous methods to solve the
   AX = YB equation", so the tracker pose is on the left (``solve_axbyc`` with ``B = I``, ``Y =

@@ -33,6 +33,19 @@ round, then the methods called round-robin, median), and the Cramér-Rao bound o
 given the same covariances (RMS over the trials; for the point problems through the generic
 :func:`endolab.solvers.bounds.crlb` or with the total residual covariance) and the ratio RMSE / bound.
 The bound of an outlier trial is that of its poses without the glitches.
+
+Gate (``GATE``: ``python -m benchmarks anchors`` exits with status 1 when a row's ``met`` is False):
+``problem == "gate"`` rows judge, per hand-eye cell, on the same trials,
+
+* ``kronecker translation``: endolab's default closed form's translation error, RMSE and median,
+  at most ``1 + TRANSLATION_MARGIN`` (5 %) times the best AX = XB anchor's (the smallest of the numpy
+  Kronecker, OpenCV's Tsai, Park and Daniilidis, each statistic separately);
+* ``kronecker time`` (clean cells): its CPU time per solve, the minimum over the interleaved rounds
+  (the cost on a shared machine), at most the numpy Kronecker anchor's;
+* ``tsai failures``: OpenCV's Tsai failure rate inside the Wilson 95 % interval of endolab's Tsai.
+
+With fewer than ``GATE_MIN_TRIALS`` trials (the short run) or timing rounds the rows report the
+numbers with ``met`` None: not judged.
 """
 
 from __future__ import annotations
@@ -60,6 +73,11 @@ from . import anchors as an
 from ._timing import interleaved_ms, opencv_single_thread
 from .bench_handeye import GRID, SIGMA_PX, K, _truth
 
+GATE = True  # benchmarks/__main__.py: a gate row whose met is False fails the run
+GATE_MIN_TRIALS = 50
+TRANSLATION_MARGIN = 0.05
+KRONECKER = "endolab kronecker"
+HAND_EYE_ANCHORS = ("numpy kronecker", "cv2 TSAI", "cv2 PARK", "cv2 DANIILIDIS")
 SIZES = (20, 100)
 FAIL_FACTOR = 5.0
 OUTLIER_FRACTION = 0.075
@@ -352,10 +370,11 @@ def _rows(
 
 
 def _timing(make_case, methods: dict, n: int, repeats: int, seed: int) -> dict:
+    """``{name: (median_ms, min_ms)}``: CPU time per solve of one clean problem, interleaved."""
     case = make_case(np.random.default_rng(seed), n, 0)
     rng = np.random.default_rng(seed)
     fns = {name: (lambda f=f: f(case, rng)) for name, (_, f) in methods.items()}
-    return {name: v[0] for name, v in interleaved_ms(fns, repeats, clock=time.process_time).items()}
+    return interleaved_ms(fns, repeats, clock=time.process_time)
 
 
 def run(
@@ -396,8 +415,9 @@ def run(
 
 
 def _problem_rows(problem, make_case, methods, n, trials, repeats, rng, seed) -> list[dict]:
-    ms = _timing(make_case, methods, n, repeats, seed + n)
-    rows = []
+    times = _timing(make_case, methods, n, repeats, seed + n)
+    ms = {name: v[0] for name, v in times.items()}
+    rows, gates = [], []
     for n_out in (0, math.ceil(OUTLIER_FRACTION * n)):
         errs, bounds = {name: [] for name in methods}, []
         for _ in range(trials):
@@ -406,4 +426,71 @@ def _problem_rows(problem, make_case, methods, n, trials, repeats, rng, seed) ->
             for name, (_, fn) in methods.items():
                 errs[name].append(_solve(fn, case, rng))
         rows += _rows(problem, n, n_out, methods, errs, np.array(bounds), ms if n_out == 0 else {})
+        if problem == "hand-eye (static pattern)":
+            cell = {"N": n, "outliers": n_out, "trials": trials}
+            gates += _gate_rows(cell, errs, np.array(bounds), times if n_out == 0 else None, repeats)
+    return rows + gates
+
+
+# ==================================================================================================
+# gate
+
+
+def _gate(cell: dict, check: str, value: float, target: float, met: bool, judged: bool, note: str) -> dict:
+    return {
+        "problem": "gate",
+        **cell,
+        "method": check,
+        "kind": "gate",
+        "value": value,
+        "target": target,
+        "met": bool(met) if judged else None,
+        "note": note if judged else f"not judged: {note}",
+    }
+
+
+def _gate_rows(cell: dict, errs: dict, bounds: np.ndarray, times: dict | None, repeats: int) -> list[dict]:
+    """The gate's rows of one hand-eye cell (module docstring, "Gate"); ``times`` None: no timing."""
+    judged = cell["trials"] >= GATE_MIN_TRIALS
+    few = "" if judged else f"{cell['trials']} trials < {GATE_MIN_TRIALS}; "
+    t = {name: np.array(errs[name])[:, 1] for name in (KRONECKER, *HAND_EYE_ANCHORS)}  # mm, inf = failed
+    stats = {name: (float(np.sqrt(np.mean(e**2))), float(np.median(e))) for name, e in t.items()}
+    best = [min(stats[a][k] for a in HAND_EYE_ANCHORS) for k in (0, 1)]
+    ratio = [stats[KRONECKER][k] / best[k] for k in (0, 1)]
+    rows = [
+        _gate(
+            cell,
+            "kronecker translation",
+            max(ratio),
+            1.0 + TRANSLATION_MARGIN,
+            max(ratio) <= 1.0 + TRANSLATION_MARGIN,
+            judged,
+            few + f"RMSE {stats[KRONECKER][0]:.4g} vs best anchor {best[0]:.4g} mm, "
+            f"median {stats[KRONECKER][1]:.4g} vs {best[1]:.4g} mm",
+        )
+    ]
+    if times is not None:
+        mine, ref = times[KRONECKER][1], times["numpy kronecker"][1]
+        timed = repeats >= 5
+        note = ("" if timed else f"{repeats} timing round(s) < 5; ") + f"{mine:.3g} vs {ref:.3g} ms (minimum)"
+        rows.append(_gate(cell, "kronecker time", mine / ref, 1.0, mine <= ref, timed, note))
+    fail = {
+        name: int(np.sum((e[:, 1] > FAIL_FACTOR * bounds[:, 1]) | (e[:, 0] > FAIL_FACTOR * bounds[:, 0])))
+        for name, e in ((k, np.array(errs[k])) for k in ("endolab tsai", "cv2 TSAI"))
+    }
+    n = cell["trials"]
+    lo, hi = wilson_interval(fail["endolab tsai"], n)
+    p_cv = fail["cv2 TSAI"] / n
+    rows.append(
+        _gate(
+            cell,
+            "tsai failures",
+            fail["endolab tsai"] / n,
+            p_cv,
+            lo <= p_cv <= hi,
+            judged,
+            few
+            + f"endolab {fail['endolab tsai']}/{n}, 95 % [{lo:.3f}, {hi:.3f}]; OpenCV {fail['cv2 TSAI']}/{n}",
+        )
+    )
     return rows

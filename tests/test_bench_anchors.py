@@ -125,10 +125,13 @@ def test_tracker_noise_model_is_the_simulated_trackers_covariance():
 
 def test_short_benchmark_fills_every_row_quickly():
     t0 = time.perf_counter()
-    rows = bench.run(short=True)
+    out = bench.run(short=True)
     assert time.perf_counter() - t0 < 10.0
+    rows = [r for r in out if r["problem"] != "gate"]
     n_methods = sum(len(make()) for _, make in bench.PROBLEMS.values())
     assert len(rows) == n_methods * 2  # N = 20, clean and with 2 outliers
+    gates = [r for r in out if r["problem"] == "gate"]  # 3 trials, 1 timing round: reported, not judged
+    assert len(gates) == 5 and all(g["met"] is None and g["note"].startswith("not judged") for g in gates)
     for r in rows:
         assert r["N"] == 20 and r["trials"] == 3 and 0.0 <= r["fail_rate"] <= 1.0 and r["crlb_trans_mm"] > 0
         assert np.isfinite(r["ms"]) == (r["outliers"] == 0)
@@ -144,3 +147,35 @@ def test_wilson_interval_reproduces_newcombes_table():
         (1, 29): (0.0061, 0.1718),
     }.items():
         assert bench.wilson_interval(k, n) == pytest.approx((lo, hi), abs=6e-5)
+
+
+def _gate_errors(rng, trials, kron_scale, tsai_fail):
+    """Per-trial (rot deg, trans mm) errors of the gate's methods: the anchors at unit spread, endolab's
+    Kronecker scaled, endolab's Tsai failing (100 x the bound) in ``tsai_fail`` trials."""
+    base = np.abs(rng.normal(0.0, 1.0, (trials, 2)))
+    errs = {name: list(map(tuple, base * (1.0 + 0.2 * k))) for k, name in enumerate(bench.HAND_EYE_ANCHORS)}
+    errs[bench.KRONECKER] = list(map(tuple, base * kron_scale))
+    errs["cv2 TSAI"] = list(map(tuple, base))
+    tsai = base.copy()
+    tsai[:tsai_fail] = 100.0
+    errs["endolab tsai"] = list(map(tuple, tsai))
+    return errs
+
+
+def test_gate_fails_a_worse_translation_a_slower_solve_and_a_tsai_failure_rate():
+    rng, trials = np.random.default_rng(0), 200
+    bounds = np.ones((trials, 2))
+    cell = {"N": 20, "outliers": 0, "trials": trials}
+
+    def met(kron_scale, tsai_fail, ms):
+        times = {bench.KRONECKER: (ms, ms), "numpy kronecker": (1.0, 1.0)}
+        rows = bench._gate_rows(cell, _gate_errors(rng, trials, kron_scale, tsai_fail), bounds, times, 15)
+        return {r["method"]: r["met"] for r in rows}
+
+    checks = ("kronecker translation", "kronecker time", "tsai failures")
+    assert bench.GATE and met(1.0, 0, 0.9) == dict.fromkeys(checks, True)
+    assert met(1.0 + 2 * bench.TRANSLATION_MARGIN, 0, 0.9)["kronecker translation"] is False
+    assert met(1.0, 0, 1.1)["kronecker time"] is False
+    assert met(1.0, 20, 0.9)["tsai failures"] is False  # 10 % against OpenCV's 0: outside [6.6, 15] %
+    few = bench._gate_rows({**cell, "trials": 3}, _gate_errors(rng, 3, 2.0, 3), bounds[:3], None, 1)
+    assert all(r["met"] is None for r in few)

@@ -642,8 +642,9 @@ def _diagnostics(
 ) -> HandEyeDiagnostics:
     n = len(inp.A)
     E = se3.inv(Y, check=False) @ inp.D @ X @ inp.C
-    rot_res = np.degrees(np.linalg.norm(log_rotation(E[:, :3, :3]), axis=1))
-    trans_res = np.linalg.norm(E[:, :3, 3], axis=1)
+    w, t = log_rotation(E[:, :3, :3]), E[:, :3, 3]
+    rot_res = np.degrees(np.sqrt(np.einsum("ni,ni->n", w, w)))
+    trans_res = np.sqrt(np.einsum("ni,ni->n", t, t))
     ayc = info.get("ayc_all") or ayc_rotation_first(inp.D, inp.C)
     flags = cov = None
     if prob is not None:

@@ -42,7 +42,9 @@ Gate (``GATE``: ``python -m benchmarks anchors`` exits with status 1 when a row'
   Kronecker, OpenCV's Tsai, Park and Daniilidis, each statistic separately);
 * ``kronecker time`` (clean cells): its CPU time per solve, the minimum over the interleaved rounds
   (the cost on a shared machine), at most the numpy Kronecker anchor's;
-* ``tsai failures``: OpenCV's Tsai failure rate inside the Wilson 95 % interval of endolab's Tsai.
+* ``tsai failures``: OpenCV's Tsai failure rate not below the Wilson 95 % interval of endolab's Tsai
+  (one-sided: endolab's Tsai failing significantly more often fails the gate; failing less often, as
+  199 of 200 against OpenCV's 200 of 200 with outlier poses, does not).
 
 With fewer than ``GATE_MIN_TRIALS`` trials (the short run) or timing rounds the rows report the
 numbers with ``met`` None: not judged.
@@ -487,7 +489,7 @@ def _gate_rows(cell: dict, errs: dict, bounds: np.ndarray, times: dict | None, r
             "tsai failures",
             fail["endolab tsai"] / n,
             p_cv,
-            lo <= p_cv <= hi,
+            lo <= p_cv,
             judged,
             few
             + f"endolab {fail['endolab tsai']}/{n}, 95 % [{lo:.3f}, {hi:.3f}]; OpenCV {fail['cv2 TSAI']}/{n}",

@@ -176,6 +176,10 @@ def test_gate_fails_a_worse_translation_a_slower_solve_and_a_tsai_failure_rate()
     assert bench.GATE and met(1.0, 0, 0.9) == dict.fromkeys(checks, True)
     assert met(1.0 + 2 * bench.TRANSLATION_MARGIN, 0, 0.9)["kronecker translation"] is False
     assert met(1.0, 0, 1.1)["kronecker time"] is False
-    assert met(1.0, 20, 0.9)["tsai failures"] is False  # 10 % against OpenCV's 0: outside [6.6, 15] %
+    assert met(1.0, 20, 0.9)["tsai failures"] is False  # 10 % against OpenCV's 0: below [6.6, 15] %
+    better = _gate_errors(rng, trials, 1.0, 0)
+    better["cv2 TSAI"][:20] = [(100.0, 100.0)] * 20  # OpenCV's Tsai fails in 10 %, endolab's never
+    rows = bench._gate_rows(cell, better, bounds, None, 15)
+    assert [r["met"] for r in rows if r["method"] == "tsai failures"] == [True]
     few = bench._gate_rows({**cell, "trials": 3}, _gate_errors(rng, 3, 2.0, 3), bounds[:3], None, 1)
     assert all(r["met"] is None for r in few)

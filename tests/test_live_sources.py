@@ -122,6 +122,38 @@ def test_a_paced_file_delivers_its_frames_at_its_frame_rate_from_the_first_grab(
     assert np.all(np.diff(t) > 0.015) and t[-1] - t[0] == pytest.approx(0.1, abs=0.03)  # 50 Hz
 
 
+def test_two_paced_files_are_one_synchronised_pair_however_slowly_they_decode(tmp_path, monkeypatch):
+    """A file's grab demuxes and decodes: however long it takes, frame n of both files is stamped when
+    it is due on the left's schedule, so the session pairs them (``max_pair_s``) as a synchronised
+    pair's."""
+    import time
+
+    paths = []
+    for name in ("a.avi", "b.avi"):
+        with VideoFileWriter(tmp_path / name, 50.0, (W, H)) as w:
+            for k in range(5):
+                w.write(_stereo_frame(k))
+        paths.append(str(tmp_path / name))
+    grab = Capture.grab
+
+    def slow_grab(self):
+        time.sleep(0.03)  # longer than the 20 ms period
+        return grab(self)
+
+    monkeypatch.setattr(Capture, "grab", slow_grab)
+    src = StereoVideoSource(
+        CaptureVideoSource(paths[0], cam="left", paced=True),
+        CaptureVideoSource(paths[1], cam="right", paced=True),
+    )
+    with src:
+        pairs = [src.read_views() for _ in range(5)]
+    t_left = np.array([a.t_grab_ns for a, _ in pairs])
+    np.testing.assert_array_equal(t_left, [b.t_grab_ns for _, b in pairs])
+    np.testing.assert_allclose(np.diff(t_left) * 1e-9, 0.02, atol=1e-6)  # the file's 50 Hz
+    with pytest.raises(InputError, match="follow_pace paces one paced video file"):
+        CaptureVideoSource(paths[0]).follow_pace(CaptureVideoSource(paths[1], paced=True))
+
+
 def test_a_camera_alone_records_until_its_file_ends(tmp_path):
     path = _video(tmp_path / "v.avi", 5)
     summary = record_session(tmp_path / "s", None, CaptureVideoSource(str(path)), duration_s=30.0)

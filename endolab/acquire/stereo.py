@@ -124,7 +124,9 @@ class StereoVideoSource(VideoSource):
     left, right : VideoSource
         Two devices; sources with ``grab()`` / ``retrieve()`` (:class:`~endolab.acquire.CaptureVideoSource`)
         are grabbed back to back before either is decoded, others are read in turn. Their ``cam``
-        names are the session's camera names and must differ.
+        names are the session's camera names and must differ. Two paced video files are paced on one
+        schedule, the left's (:meth:`~endolab.acquire.CaptureVideoSource.follow_pace`): frame ``n`` of
+        both has one ``t_grab_ns``, as a synchronised pair's would.
 
     :meth:`read` returns the left view only; :meth:`read_views` both, each with its own timestamps.
     """
@@ -136,6 +138,8 @@ class StereoVideoSource(VideoSource):
         _check_cams((left.cam, right.cam))
         self.left, self.right = left, right
         self.cam = left.cam
+        if all(getattr(s, "paced", False) for s in (left, right)):  # two files standing in for a pair
+            right.follow_pace(left)
 
     @property
     def cams(self) -> tuple[str, ...]:

@@ -105,7 +105,9 @@ class CaptureVideoSource(VideoSource):
     paced : bool
         A video file only: deliver its frames at the file's nominal frame rate, counted from the first
         :meth:`grab` (as a camera would), instead of as fast as they decode. For a file that stands in
-        for a camera beside a live tracker.
+        for a camera beside a live tracker. Frame ``n``'s ``t_grab_ns`` is when it is due (the
+        stand-in camera's capture time), not when the file's demuxer and decoder -- which a file's
+        grab runs -- let it go; :meth:`follow_pace` puts a second file on the same schedule.
 
     The options are checked here (an :class:`~endolab.errors.InputError` names the bad one) before
     anything is opened; :meth:`describe` reports what the device granted once started.
@@ -130,8 +132,9 @@ class CaptureVideoSource(VideoSource):
         self.capture: Capture | None = None
         self._n = 0
         self._t_grab: int | None = None
-        self._period_s: float | None = None
-        self._t0: float | None = None
+        self._period_ns: float | None = None
+        self._t0_ns: int | None = None
+        self._leader: CaptureVideoSource | None = None
 
     def start(self) -> None:
         """Open the device or file.
@@ -154,7 +157,7 @@ class CaptureVideoSource(VideoSource):
                         f"cannot pace video source {self.source}: it {why}; pacing is for a video file "
                         "standing in for a camera (a camera delivers frames at its own rate)"
                     )
-                self._period_s, self._t0 = 1.0 / fps, None
+                self._period_ns, self._t0_ns = 1e9 / fps, None
             self.capture, self._n = capture, 0
 
     def _started(self) -> Capture:
@@ -163,16 +166,32 @@ class CaptureVideoSource(VideoSource):
         return self.capture
 
     def grab(self) -> int:
-        """Grab the next frame without decoding it; returns its ``t_grab_ns`` (host monotonic ns)."""
+        """Grab the next frame without decoding it; returns its ``t_grab_ns`` (host monotonic ns; paced:
+        when the frame is due)."""
         capture = self._started()
-        if self._period_s is not None:  # paced: frame n is due n periods after the first grab
-            now = time.monotonic()
-            self._t0 = now if self._t0 is None else self._t0
-            delay = self._t0 + self._n * self._period_s - now
-            if delay > 0:
-                time.sleep(delay)
-        self._t_grab = capture.grab()
-        return self._t_grab
+        if self._period_ns is None:
+            self._t_grab = capture.grab()
+            return self._t_grab
+        # paced: frame n is due n periods after the first grab (the leader's, with follow_pace)
+        if self._t0_ns is None:
+            lead = self._leader._t0_ns if self._leader is not None else None
+            self._t0_ns = time.monotonic_ns() if lead is None else lead
+        due = self._t0_ns + int(round(self._n * self._period_ns))
+        delay = due - time.monotonic_ns()
+        if delay > 0:
+            time.sleep(delay * 1e-9)
+        capture.grab()
+        self._t_grab = due
+        return due
+
+    def follow_pace(self, leader: CaptureVideoSource) -> None:
+        """Pace this file on ``leader``'s schedule: frame ``n`` of both is due -- and stamped -- at the
+        same time, counted from ``leader``'s first grab (two files standing in for the two cameras of a
+        synchronised stereo pair, grabbed one after the other). Both must be ``paced``.
+        """
+        if not (self.paced and isinstance(leader, CaptureVideoSource) and leader.paced):
+            raise InputError("follow_pace paces one paced video file on another paced one")
+        self._leader = leader
 
     def retrieve(self) -> VideoFrame:
         """Decode the frame :meth:`grab` took."""

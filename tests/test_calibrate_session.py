@@ -192,34 +192,13 @@ def test_stereo_from_a_combined_camera_session_recovers_the_baseline(tmp_path, c
 
 # ---- invariant point: paper 002's dot in a stereo scope -------------------------------------------------
 
-DOT_K = np.array([[800.0, 0.0, 320.0], [0.0, 800.0, 240.0], [0.0, 0.0, 1.0]])
-DOT_BASE = se3.from_R_t(np.eye(3), [-5.0, 0.0, 0.0])  # T_right_left: a 5 mm stereo laparoscope
-DOT_X = se3.from_R_t(se3.exp_so3(np.radians([2.0, -3.0, 1.0])), [3.0, -2.0, 150.0])  # T_scope_cam
-DOT_GRID = se3.from_R_t(se3.exp_so3(np.radians([180.0, 0.0, 0.0])), [10.0, 20.0, -1400.0])  # T_tracker_grid
-
-
-def _dot_stations():
-    """Scope poses (T_tracker_scope) looking at the dot from about 70 mm, turned about it by up to 25 deg,
-    the dot at different places in the image."""
-    tilts = [(0, 0, 0), (20, 0, 10), (-20, 5, -10), (0, 20, 30), (5, -20, -30), (15, 15, 0), (-15, -15, 20)]
-    offsets = [(0, 0), (8, 3), (-6, 7), (5, -8), (-9, -4), (3, 9), (-4, -9)]
-    A = []
-    for tilt, (x, y) in zip(tilts, offsets, strict=True):
-        T_cam_grid = se3.from_R_t(se3.exp_so3(np.radians(tilt)), [float(x), float(y), 70.0])
-        A.append(DOT_GRID @ se3.inv(T_cam_grid) @ se3.inv(DOT_X))
-    return A
-
 
 def test_invariant_point_from_a_stereo_session_recovers_the_hand_eye(tmp_path, capsys):
-    from endolab.camera import CameraModel
     from endolab.io.session import Recorder
-    from endolab.patterns import SingleDot
-    from endolab.sim.render import render_pattern
+    from tests.helpers import stereo_scene as st
     from tests.test_session_views import _frame
 
-    cam = CameraModel(DOT_K, np.zeros(5), (640, 480))
-    dot = SingleDot(1.5)
-    stations = _dot_stations()
+    stations = st.dot_stations()
     base, rate = 10**12, 60.0
     with Recorder(tmp_path, session_id="dot") as rec:
         rec.add_tracker("ndi0", kind="tracker", source="test")
@@ -228,31 +207,19 @@ def test_invariant_point_from_a_stereo_session_recovers_the_hand_eye(tmp_path, c
         for j in range(int(len(stations) * rate)):  # each station held 1 s
             rec.write_frame(_frame(j, base + int(j / rate * 1e9), stations[j // int(rate)]))
         for k, A in enumerate(stations):
-            C = se3.inv(DOT_X) @ se3.inv(A) @ DOT_GRID
             t_ns = base + int((k + 0.5) * 1e9)
-            for name, T in (("left", C), ("right", DOT_BASE @ C)):
-                img = render_pattern(dot, cam, T, background=255)
+            for name, img in zip(("left", "right"), st.dot_pair(A), strict=True):
                 rec.write_video_frame(name, np.repeat(img[:, :, None], 3, axis=2), t_grab_ns=t_ns)
     stereo = tmp_path / "stereo.json"
-    write_calibration(
-        CalibrationRecord(
-            K=DOT_K,
-            dist=np.zeros(5),
-            image_size=(640, 480),
-            K_right=DOT_K,
-            dist_right=np.zeros(5),
-            transforms={"T_right_left": DOT_BASE},
-        ),
-        stereo,
-    )
+    write_calibration(st.rig_record(), stereo)
     out = tmp_path / "ip.json"
     argv = ["calibrate", "invariant-point", "--session", str(tmp_path / "dot"), "--stereo", str(stereo)]
     assert main([*argv, "--out", str(out), "--quiet"]) == 0, capsys.readouterr().err
     rec = read_calibration(out)
     X = rec.transforms["T_scope_cam"]
     b = rec.provenance["bound"]  # from the residuals: the dot's detection and triangulation noise
-    assert se3.rot_err_deg(X, DOT_X) < max(4 * b["rmse_rot_deg"], 0.05)
-    assert se3.trans_err_mm(X, DOT_X) < max(4 * b["rmse_t_scope_cam_mm"], 0.2)
+    assert se3.rot_err_deg(X, st.DOT_X) < max(4 * b["rmse_rot_deg"], 0.05)
+    assert se3.trans_err_mm(X, st.DOT_X) < max(4 * b["rmse_t_scope_cam_mm"], 0.2)
     assert len(rec.provenance["session_views"]) == len(stations)
     assert (
         main(

@@ -114,8 +114,16 @@ def keyframes(setup: str = "moving-scope"):
         scope = np.repeat(A_CLAMPED[None], len(ANGLES), axis=0)
     else:
         scope, board = A, np.repeat((W @ se3.inv(G_TRUE))[None], len(ANGLES), axis=0)
-    t = np.array([[k * (HOLD_S + MOVE_S), k * (HOLD_S + MOVE_S) + HOLD_S] for k in range(len(ANGLES))])
-    return t.ravel(), np.repeat(scope, 2, axis=0), np.repeat(board, 2, axis=0)
+    t, scope = hold_keyframes(scope)
+    return t, scope, np.repeat(board, 2, axis=0)
+
+
+def hold_keyframes(stations):
+    """Keyframe times (s) and poses (2 S, 4, 4) holding each of the ``S`` poses ``stations`` for
+    ``HOLD_S``, then moving ``MOVE_S`` to the next (the timeline of every scene of this module)."""
+    stations = np.asarray(stations, float)
+    t = np.array([[k * (HOLD_S + MOVE_S), k * (HOLD_S + MOVE_S) + HOLD_S] for k in range(len(stations))])
+    return t.ravel(), np.repeat(stations, 2, axis=0)
 
 
 def timeline():
@@ -124,8 +132,9 @@ def timeline():
     return t, scope
 
 
-def duration_s() -> float:
-    return len(ANGLES) * (HOLD_S + MOVE_S) - MOVE_S
+def duration_s(n_stations: int = len(ANGLES)) -> float:
+    """From the first hold's start to the last hold's end (s)."""
+    return n_stations * (HOLD_S + MOVE_S) - MOVE_S
 
 
 def scope_pose(t_s: float, setup: str = "moving-scope") -> np.ndarray:
@@ -145,7 +154,8 @@ def camera_grid_at(t_s: float, setup: str = "moving-scope") -> np.ndarray:
     return se3.inv(X_TRUE) @ se3.inv(scope_pose(t_s, setup)) @ board_pose(t_s, setup) @ G_TRUE
 
 
-def _tool(name: str, geometry: str, t, T) -> dict:
+def tool_entry(name: str, geometry: str, t, T) -> dict:
+    """An emulator scenario's passive tool ``name`` on the keyframes ``t`` (s), ``T`` (K, 4, 4)."""
     poses = []
     for M in T:
         q, p = se3.to_quat_wxyz(M)
@@ -161,21 +171,49 @@ def _tool(name: str, geometry: str, t, T) -> dict:
 def scenario(*, clock, setup: str = "moving-scope") -> dict:
     """The emulator's scenario: the Spectra, the scope marker (and the board's) on the keyframes."""
     t, scope, board = keyframes(setup)
-    tools = [_tool("scope", "generic_scope_marker", t, scope)]
+    tools = [tool_entry("scope", "generic_scope_marker", t, scope)]
     if setup != "moving-scope":
-        tools.append(_tool(BOARD_TOOL, "generic_4_marker", t, board))
+        tools.append(tool_entry(BOARD_TOOL, "generic_4_marker", t, board))
     return {"device": "spectra", "seed": 3, "tools": tools, "clock": clock}
 
 
-def frame_kind(t_s: float) -> str:
+def frame_kind(t_s: float, n_stations: int = len(ANGLES)) -> str:
     """What the camera shows at scene time ``t_s``: ``"view"``, ``"moving"`` or ``"blank"``."""
     period = HOLD_S + MOVE_S
     k, phase = divmod(t_s, period)
-    if MARGIN_S <= phase <= HOLD_S - MARGIN_S and k < len(ANGLES):
+    if MARGIN_S <= phase <= HOLD_S - MARGIN_S and k < n_stations:
         return "view"
-    if HOLD_S + 0.15 <= phase <= HOLD_S + 0.35 and k < len(ANGLES) - 1:
+    if HOLD_S + 0.15 <= phase <= HOLD_S + 0.35 and k < n_stations - 1:
         return "moving"
     return "blank"
+
+
+def scene_frames(render, n_stations: int, shapes, *, moving: bool = True, seed: int = 0):
+    """The frames of a scene on the hold timeline, one per ``1 / FPS`` from scene time 0.
+
+    ``render(t_s)`` returns the noise-free images (float, one per camera) of the scene at ``t_s``; it is
+    called once per hold (a held scene is still) and for each moving frame (``moving``: else those are
+    blank too). Blank frames are grey (128), of ``shapes`` (one ``(H, W)`` per camera). Each image gets
+    2 grey levels of sensor noise and is rounded to uint8. Yields a tuple of images (H, W) per frame.
+    """
+    rng = np.random.default_rng(seed)
+    cache = {}
+    blank = tuple(np.full(shape, 128.0) for shape in shapes)
+    for i in range(int(np.ceil(duration_s(n_stations) * FPS)) + 1):
+        t = i / FPS
+        kind = frame_kind(t, n_stations)
+        if kind == "moving" and not moving:
+            kind = "blank"
+        if kind == "blank":
+            images = blank
+        else:
+            key = int(t // (HOLD_S + MOVE_S)) if kind == "view" else i
+            if key not in cache:
+                cache[key] = tuple(np.asarray(a, float) for a in render(t))
+            images = cache[key]
+        yield tuple(
+            np.clip(np.rint(a + rng.normal(0.0, 2.0, a.shape)), 0, 255).astype(np.uint8) for a in images
+        )
 
 
 def write_video(path, *, seed: int = 0, setup: str = "moving-scope"):
@@ -183,23 +221,15 @@ def write_video(path, *, seed: int = 0, setup: str = "moving-scope"):
     from endolab.io.video import VideoFileWriter
     from endolab.sim.render import render_pattern
 
-    rng = np.random.default_rng(seed)
     cam, b = camera(), board()
-    cache = {}
-    n = int(np.ceil(duration_s() * FPS)) + 1
     with VideoFileWriter(path, FPS, SIZE) as w:
-        for i in range(n):
-            t = i / FPS
-            kind = frame_kind(t)
-            if kind == "blank":
-                img = np.full((SIZE[1], SIZE[0]), 128.0)
-            else:
-                key = int(t // (HOLD_S + MOVE_S)) if kind == "view" else i
-                if key not in cache:
-                    cache[key] = render_pattern(b, cam, camera_grid_at(t, setup)).astype(float)
-                img = cache[key]
-            noisy = np.clip(np.rint(img + rng.normal(0.0, 2.0, img.shape)), 0, 255).astype(np.uint8)
-            w.write(noisy)
+        for (img,) in scene_frames(
+            lambda t: (render_pattern(b, cam, camera_grid_at(t, setup)),),
+            len(ANGLES),
+            [(SIZE[1], SIZE[0])],
+            seed=seed,
+        ):
+            w.write(img)
     return path
 
 

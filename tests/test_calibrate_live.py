@@ -6,6 +6,14 @@ camera (``--video-paced``: at its frame rate). The emulator's clock starts at TS
 ``{"mode": "real", "start": "tstart"}``) so that its scene and the video start together, give or take
 the camera's first grab; the video is blank for 0.2 s at both ends of each hold, more than that offset.
 The full runs take the scene's real time (11 s) and are marked slow; the refusals are fast.
+
+Stereo and invariant-point run on a stereo laparoscope's two cameras (``tests/helpers/stereo_scene.py``):
+a chessboard held at stations in front of it, recorded from two video files as two devices or from one
+file of side-by-side frames, and paper 002's dot seen by the tracked scope while the emulator plays the
+scope's stations (one side-by-side file). The stereo calibration has no bound of its own
+(``cv2.stereoCalibrate`` gives no covariance): the corners' noise is estimated from the fit's RMS
+reprojection error and propagated to each parameter by the Cramér-Rao bound of the stations
+(:func:`~tests.helpers.stereo_scene.stereo_crlb`), and each estimate must be within 4 SD of the truth.
 """
 
 from __future__ import annotations
@@ -21,6 +29,7 @@ from endolab.cli import main
 from endolab.cli.failures import EXIT
 from endolab.io.calibration_files import CalibrationRecord, read_calibration, write_calibration
 from tests.helpers import scope_scene as sc
+from tests.helpers import stereo_scene as st
 from tests.helpers.cli import one_error_line
 
 CHESS = ["--chessboard", "9x6", "--square-mm", "25"]
@@ -248,3 +257,101 @@ def test_guide_needs_a_live_source_and_the_scope_tool(rig, tmp_path, capsys):
     assert main([*base, *live]) == EXIT["input"]
     one_error_line(capsys, "--guide follows one tool", "--tool NAME")
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.fixture(scope="module", params=["two devices", "side-by-side"])
+def board_pair_video(request, tmp_path_factory):
+    """The stereo rig's video of the board: two files (left, right) or one of side-by-side frames, and
+    the live camera options that read it."""
+    d = tmp_path_factory.mktemp("stereo")
+    if request.param == "two devices":
+        paths = [d / "left.mkv", d / "right.mkv"]
+        options = ["--video", str(paths[0]), "--video-right", str(paths[1])]
+    else:
+        paths = [d / "sbs.mkv"]
+        options = ["--video", str(paths[0]), "--split", "side-by-side"]
+    st.write_pair_video(paths, "board")
+    return options
+
+
+@pytest.mark.slow  # the board's stations in real time: 11 s
+def test_stereo_live_from_a_stereo_camera_recovers_the_rig_within_its_bound(
+    board_pair_video, tmp_path, capsys
+):
+    import cv2
+
+    out = tmp_path / "stereo.yml"
+    n = len(st.BOARD_ANGLES)
+    argv = [
+        "calibrate",
+        "stereo",
+        *board_pair_video,
+        "--video-paced",
+        "--chessboard",
+        "9x6",
+        "--square-mm",
+        "4",
+    ]
+    argv += ["--views", str(n), "--duration", str(st.duration_s("board") + 5.0), "--out", str(out), "--quiet"]
+    assert main(argv) == 0, capsys.readouterr().err
+    text = capsys.readouterr().out
+    assert f"{n} usable views counted (kept)" in text and f"views picked: {n} of" in text
+    fs = cv2.FileStorage(str(out), cv2.FILE_STORAGE_READ)  # OpenCV's stereo sample's keys
+    got = {k: fs.getNode(k).mat() for k in ("M1", "D1", "M2", "D2", "R", "T")}
+    rms_px = fs.getNode("avg_reprojection_error").real()
+    fs.release()
+    assert got["D1"].shape == got["D2"].shape == (1, 5) and got["T"].shape == (3, 1)
+    # each station once (the views are distinct by image): the bound of all the stations
+    b = st.stereo_crlb(st.corner_sigma_px(rms_px))
+    for side, M, K, D, D_true in (
+        ("left", got["M1"], st.K_LEFT, got["D1"], st.DIST_LEFT),
+        ("right", got["M2"], st.K_RIGHT, got["D2"], st.DIST_RIGHT),
+    ):
+        for name, (i, j) in (("fx", (0, 0)), ("fy", (1, 1)), ("cx", (0, 2)), ("cy", (1, 2))):
+            assert abs(M[i, j] - K[i, j]) < 4 * b[f"sd_{name}_{side}"], (side, name, M[i, j] - K[i, j])
+        np.testing.assert_array_less(np.abs(D.ravel() - D_true), 4 * b[f"sd_dist_{side}"])
+    T = se3.from_R_t(got["R"], got["T"].ravel())
+    assert se3.rot_err_deg(T, st.T_RIGHT_LEFT) < 4 * b["rms_rot_deg"]
+    assert se3.trans_err_mm(T, st.T_RIGHT_LEFT) < 4 * b["rms_trans_mm"]
+    rec = read_calibration(out)
+    assert len(rec.provenance["session_views"]) == n and rec.provenance["session_cams"] == ["left", "right"]
+    np.testing.assert_allclose(rec.transforms["T_right_left"], T)
+
+
+@pytest.mark.slow  # the scope's stations in real time: 10 s
+def test_invariant_point_live_with_a_side_by_side_stereo_scope_recovers_the_hand_eye(tmp_path, capsys):
+    """Paper 002's dot, fixed, seen by the stereo scope while the emulator plays the scope's stations:
+    the dot is detected and triangulated in each still view; the hand-eye is within 3 times the
+    report's bound (the Cramér-Rao bound for the point noise seen in the residuals, which hold the
+    Spectra's jitter over the 220 mm lever as well as the triangulation's)."""
+    video, scenario, stereo = tmp_path / "dot.mkv", tmp_path / "dot.json", tmp_path / "stereo.json"
+    st.write_pair_video([video], "dot")
+    scenario.write_text(json.dumps(st.dot_scenario(clock={"mode": "real", "start": "tstart"})))
+    write_calibration(st.rig_record(), stereo)
+    out = tmp_path / "ip.json"
+    n = len(st.DOT_TILTS)
+    argv = ["calibrate", "invariant-point", "--emulate", "spectra", "--scenario", str(scenario), "--tool"]
+    argv += [
+        "scope",
+        "--video",
+        str(video),
+        "--split",
+        "side-by-side",
+        "--video-paced",
+        "--stereo",
+        str(stereo),
+    ]
+    argv += ["--views", str(n), "--duration", str(st.duration_s("dot") + 5.0), "--out", str(out), "--quiet"]
+    assert main(argv) == 0, capsys.readouterr().err
+    text = capsys.readouterr().out
+    assert f"{n} usable views counted (kept)" in text and "moving" in text
+    rec = read_calibration(out)
+    X_true, W_true, A_true = st.dot_truth()
+    X, b = rec.transforms["T_scope_cam"], rec.provenance["bound"]
+    assert se3.rot_err_deg(X, X_true) < 3 * b["rmse_rot_deg"]
+    assert se3.trans_err_mm(X, X_true) < 3 * b["rmse_t_scope_cam_mm"]
+    p = rec.transforms["T_tracker_point"][:3, 3]
+    assert np.linalg.norm(p - W_true[:3, 3]) < 3 * b["rmse_p_tracker_point_mm"]
+    # one view per station: each view's frame inside its own station's hold
+    t_hold = [int(v.split("#")[1].split("|")[0]) / sc.FPS for v in rec.provenance["session_views"]]
+    assert sorted(int(t // (sc.HOLD_S + sc.MOVE_S)) for t in t_hold) == list(range(n))

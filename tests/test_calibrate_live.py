@@ -278,21 +278,16 @@ def board_pair_video(request, tmp_path_factory):
 def test_stereo_live_from_a_stereo_camera_recovers_the_rig_within_its_bound(
     board_pair_video, tmp_path, capsys
 ):
+    """The board held at the stations before the stereo camera, recorded live until a view per station
+    was counted, then calibrated: both cameras and T_right_left within 4 SD of the truth (the module
+    docstring), the .yml read back by cv2.FileStorage with the keys of OpenCV's stereo sample."""
     import cv2
 
     out = tmp_path / "stereo.yml"
     n = len(st.BOARD_ANGLES)
-    argv = [
-        "calibrate",
-        "stereo",
-        *board_pair_video,
-        "--video-paced",
-        "--chessboard",
-        "9x6",
-        "--square-mm",
-        "4",
-    ]
-    argv += ["--views", str(n), "--duration", str(st.duration_s("board") + 5.0), "--out", str(out), "--quiet"]
+    pattern = ["--chessboard", "9x6", "--square-mm", "4"]
+    argv = ["calibrate", "stereo", *board_pair_video, "--video-paced", *pattern, "--views", str(n)]
+    argv += ["--duration", str(st.duration_s("board") + 5.0), "--out", str(out), "--quiet"]
     assert main(argv) == 0, capsys.readouterr().err
     text = capsys.readouterr().out
     assert f"{n} usable views counted (kept)" in text and f"views picked: {n} of" in text
@@ -318,40 +313,64 @@ def test_stereo_live_from_a_stereo_camera_recovers_the_rig_within_its_bound(
     np.testing.assert_allclose(rec.transforms["T_right_left"], T)
 
 
+def test_the_stereo_bound_is_the_spread_of_the_solver_on_noisy_corners():
+    """The stereo test's tolerance, checked: cv2.stereoCalibrate on the stations' true corners with
+    Gaussian noise spreads as :func:`~tests.helpers.stereo_scene.stereo_crlb` predicts (60 draws: the
+    RMS errors within 30 % of the bound)."""
+    from endolab.camera import project_points
+    from endolab.solvers.camera_calib import calibrate_stereo
+
+    (left, right), p, sigma = st.cameras(), st.board().points_grid, 0.1
+    rng = np.random.default_rng(5)
+    err = []
+    for _ in range(60):
+        uv = [
+            project_points(se3.transform_points(T, p), cam) + rng.normal(0.0, sigma, (len(p), 2))
+            for C in st.T_left_grid()
+            for cam, T in ((left, C), (right, st.T_RIGHT_LEFT @ C))
+        ]
+        res = calibrate_stereo([p] * (len(uv) // 2), uv[0::2], uv[1::2], st.SIZE)
+        T = res.T_right_left
+        err.append(
+            [
+                res.camera_left.K[0, 0] - st.K_LEFT[0, 0],
+                res.camera_right.K[0, 2] - st.K_RIGHT[0, 2],
+                se3.rot_err_deg(T, st.T_RIGHT_LEFT),
+                se3.trans_err_mm(T, st.T_RIGHT_LEFT),
+            ]
+        )
+    rms = np.sqrt(np.mean(np.square(err), axis=0))
+    b = st.stereo_crlb(sigma)
+    bound = [b["sd_fx_left"], b["sd_cx_right"], b["rms_rot_deg"], b["rms_trans_mm"]]
+    np.testing.assert_allclose(rms / bound, 1.0, atol=0.3)
+
+
 @pytest.mark.slow  # the scope's stations in real time: 10 s
 def test_invariant_point_live_with_a_side_by_side_stereo_scope_recovers_the_hand_eye(tmp_path, capsys):
     """Paper 002's dot, fixed, seen by the stereo scope while the emulator plays the scope's stations:
     the dot is detected and triangulated in each still view; the hand-eye is within 3 times the
     report's bound (the Cramér-Rao bound for the point noise seen in the residuals, which hold the
-    Spectra's jitter over the 220 mm lever as well as the triangulation's)."""
+    Spectra's jitter over the 220 mm lever as well as the triangulation's). The dot's position in the
+    tracker frame is not checked against that bound: it also carries the Spectra's systematic field
+    error at the dot, which no residual shows."""
     video, scenario, stereo = tmp_path / "dot.mkv", tmp_path / "dot.json", tmp_path / "stereo.json"
     st.write_pair_video([video], "dot")
     scenario.write_text(json.dumps(st.dot_scenario(clock={"mode": "real", "start": "tstart"})))
     write_calibration(st.rig_record(), stereo)
     out = tmp_path / "ip.json"
     n = len(st.DOT_TILTS)
-    argv = ["calibrate", "invariant-point", "--emulate", "spectra", "--scenario", str(scenario), "--tool"]
-    argv += [
-        "scope",
-        "--video",
-        str(video),
-        "--split",
-        "side-by-side",
-        "--video-paced",
-        "--stereo",
-        str(stereo),
-    ]
-    argv += ["--views", str(n), "--duration", str(st.duration_s("dot") + 5.0), "--out", str(out), "--quiet"]
+    live = ["--emulate", "spectra", "--scenario", str(scenario), "--tool", "scope", "--video", str(video)]
+    argv = ["calibrate", "invariant-point", *live, "--split", "side-by-side", "--video-paced"]
+    argv += ["--stereo", str(stereo), "--views", str(n), "--duration", str(st.duration_s("dot") + 5.0)]
+    argv += ["--out", str(out), "--quiet"]
     assert main(argv) == 0, capsys.readouterr().err
     text = capsys.readouterr().out
     assert f"{n} usable views counted (kept)" in text and "moving" in text
     rec = read_calibration(out)
-    X_true, W_true, A_true = st.dot_truth()
+    X_true, _, _ = st.dot_truth()
     X, b = rec.transforms["T_scope_cam"], rec.provenance["bound"]
     assert se3.rot_err_deg(X, X_true) < 3 * b["rmse_rot_deg"]
     assert se3.trans_err_mm(X, X_true) < 3 * b["rmse_t_scope_cam_mm"]
-    p = rec.transforms["T_tracker_point"][:3, 3]
-    assert np.linalg.norm(p - W_true[:3, 3]) < 3 * b["rmse_p_tracker_point_mm"]
     # one view per station: each view's frame inside its own station's hold
     t_hold = [int(v.split("#")[1].split("|")[0]) / sc.FPS for v in rec.provenance["session_views"]]
     assert sorted(int(t // (sc.HOLD_S + sc.MOVE_S)) for t in t_hold) == list(range(n))

@@ -71,6 +71,7 @@ from .handeye_model import (
     CornerCamera,
     CornerObservations,
     HandEyeProblem,
+    Linearization,
     PoseCamera,
     PoseNoise,
     check_poses,
@@ -401,7 +402,7 @@ def _bound(
     return CalibrationBound(cov, info, xr, xt, yr, yt, prob.n, kind)
 
 
-def _correlated_information(lin, info_l: np.ndarray, delta: np.ndarray) -> np.ndarray:
+def _correlated_information(lin: Linearization, info_l: np.ndarray, delta: np.ndarray) -> np.ndarray:
     """Information on the globals with true poses as nuisances whose measurement noise is correlated:
     ``V - Wb^T (blockdiag(U_i - W_i^T W_i) + Sigma_A^-1)^-1 Wb``, ``Sigma_A = blockdiag(Sigma_i) + delta``."""
     n = len(info_l)

@@ -139,8 +139,9 @@ def _options(
             )
         return None, None
     delta = noise_excess(T, tracker_noise, weighting, correlated, estimator)
-    use = weighting is not None and estimator == "independent"
-    return delta, weighting.covariances(T) if use else None
+    if weighting is None or estimator != "independent":
+        return delta, None
+    return delta, weighting.covariances(T)
 
 
 def _covariance(
@@ -217,8 +218,9 @@ def crlb_pivot(
     if T.ndim != 3:
         raise InputError(f"T_tracker_tool must be a stack (N, 4, 4); got shape {T.shape}")
     p = as_float_array(p_tool_tip, "p_tool_tip", (3,))
-    names = ("sigma_trans_mm", "sigma_rot_rad")
-    C = _tracker_covariances(tracker_noise, sigma_trans_mm, sigma_rot_rad, T, names)
+    C = _tracker_covariances(
+        tracker_noise, sigma_trans_mm, sigma_rot_rad, T, ("sigma_trans_mm", "sigma_rot_rad")
+    )
     delta, Cw = _options(tracker_noise, weighting, correlated, estimator, T)
     G = tip_pose_jacobian(T, p)
     if C is not None:
@@ -305,8 +307,7 @@ def crlb_invariant_point(
         raise InputError(f"cov_cam_point must be (3, 3) or one per pose ({len(T)}); got {len(C)}")
     s_t = check_positive(sigma_tracker_trans_mm, "sigma_tracker_trans_mm", allow_zero=True)
     s_r = check_positive(sigma_tracker_rot_rad, "sigma_tracker_rot_rad", allow_zero=True)
-    names = ("sigma_tracker_trans_mm", "sigma_tracker_rot_rad")
-    Cs = _tracker_covariances(tracker_noise, s_t, s_r, T, names)
+    Cs = _tracker_covariances(tracker_noise, s_t, s_r, T, ("sigma_tracker_trans_mm", "sigma_tracker_rot_rad"))
     delta, Cw = _options(tracker_noise, weighting, correlated, estimator, T)
     R, Rx = T[:, :3, :3], X[:3, :3]
     T_cam_tracker = se3.inv(T @ X)

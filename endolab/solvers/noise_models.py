@@ -149,7 +149,13 @@ class PoseNoise:
         """
         if not self.is_function:
             cov = cast(np.ndarray, self.covariance)
-            m = len(T) if T is not None else n if n is not None else (len(cov) if cov.ndim == 3 else 1)
+            m = (
+                len(np.asarray(T))
+                if T is not None
+                else n
+                if n is not None
+                else (len(cov) if cov.ndim == 3 else 1)
+            )
             full = cov if cov.ndim == 3 else np.broadcast_to(cov, (m, 6, 6))
             if len(full) != m:
                 raise InputError(

@@ -36,7 +36,9 @@ def test_axis_spread_setting_controls_the_measured_spread():
         )[1]
         for s in (0.0, 20.0, 180.0)
     ]
-    assert spreads[0] < 1e-6
+    # one axis: zero up to round-off; the spread is 2 atan(sqrt(lambda_2 / lambda_1)), so a lambda_2 of
+    # a few eps * lambda_1 shows as about sqrt(eps) rad, 1e-6 deg
+    assert spreads[0] < 1e-5
     assert spreads[0] < spreads[1] < spreads[2]
 
 

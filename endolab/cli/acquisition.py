@@ -157,12 +157,7 @@ def tool_specs(specs) -> list:
     connects."""
     from ..io.ndi import ToolSpec
 
-    tools = []
-    for spec in specs or []:
-        name, _, rom = spec.partition("=")
-        tools.append(ToolSpec(name, rom=rom or None))
-        tools[-1].rom_bytes()
-    return tools
+    return [ToolSpec.parse(spec) for spec in specs or []]
 
 
 def capture_options(args) -> dict:

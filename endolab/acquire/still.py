@@ -20,15 +20,10 @@ from collections import deque
 
 import numpy as np
 
+from .. import se3
 from ..errors import InputError
 
 __all__ = ["StillDetector", "poll_until_still"]
-
-
-def _angle_deg(R_a: np.ndarray, R_b: np.ndarray) -> np.ndarray:
-    """Rotation angle (deg) of ``R_a^T R_b`` for stacks (..., 3, 3)."""
-    tr = np.einsum("...ji,...ji->...", R_a, R_b)
-    return np.degrees(np.arccos(np.clip((tr - 1.0) / 2.0, -1.0, 1.0)))
 
 
 class StillDetector:
@@ -101,7 +96,10 @@ class StillDetector:
         T = np.array([T for _, T in self._window])
         last = T[-1]
         stray_mm = np.linalg.norm(T[..., :3, 3] - last[:, :3, 3], axis=-1).max()
-        stray_deg = _angle_deg(T[..., :3, :3], last[:, :3, :3]).max()
+        R = T[..., :3, :3].reshape(-1, 3, 3)  # (window x tools) rotations against each tool's latest
+        stray_deg = se3.rot_err_deg(
+            R, np.broadcast_to(last[:, :3, :3], T[..., :3, :3].shape).reshape(-1, 3, 3)
+        ).max()
         return bool(stray_mm <= self.max_mm and stray_deg <= self.max_deg)
 
     @property
@@ -113,7 +111,7 @@ class StillDetector:
             return False
         last = self._window[-1][1]
         d_mm = np.linalg.norm(last[:, :3, 3] - self._mark[:, :3, 3], axis=-1).max()
-        d_deg = _angle_deg(last[:, :3, :3], self._mark[:, :3, :3]).max()
+        d_deg = se3.rot_err_deg(last[:, :3, :3], self._mark[:, :3, :3]).max()
         return bool(d_mm >= self.rearm_mm or d_deg >= self.rearm_deg)
 
     @property

@@ -21,6 +21,8 @@ import collections
 import threading
 import time
 
+import numpy as np
+
 from ..errors import InputError
 from .guided_hand_eye import GuidedHandEye
 from .guided_status import GuidedHandEyeRun
@@ -112,8 +114,6 @@ class LiveGuide:
         return out
 
     def _run(self) -> None:
-        import numpy as np
-
         try:
             while True:
                 with self._cond:
